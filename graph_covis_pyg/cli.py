@@ -29,6 +29,8 @@ def _train_parser(sub) -> None:
     p.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
     p.add_argument("--init-from", default="", help="Graph-CoVis: CoVisPose checkpoint to start from")
+    p.add_argument("--init-lr-scale", type=float,
+                   help="Graph-CoVis: learning-rate multiplier for the parts copied by --init-from")
     p.add_argument("--epochs", type=int)
     p.add_argument("--epoch-size", type=int)
     p.add_argument("--batch-size", type=int)
@@ -72,7 +74,7 @@ def _run_train(args) -> int:
     base["kind"] = args.kind
     base["preset"] = args.preset
     for name in ("epochs", "epoch_size", "batch_size", "lr", "warmup_steps", "val_groups_per_size",
-                 "num_workers", "seed", "image_cache", "bf16", "channels_last"):
+                 "num_workers", "seed", "image_cache", "bf16", "channels_last", "init_lr_scale"):
         v = getattr(args, name)
         if v is not None:
             base[name] = v

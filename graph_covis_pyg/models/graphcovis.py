@@ -181,6 +181,13 @@ class GraphCoVis(nn.Module):
                           "they stay randomly initialised")
         return model
 
+    def covispose_parameter_names(self) -> list[str]:
+        """Names of the parameters that :meth:`from_covispose` copies (ψ, segment embeddings,
+        dense head and every EFM), e.g. to train them at another learning rate."""
+        copied = ("features.", "segment_embedding.", "dense_head.")
+        return [n for n, _ in self.named_parameters()
+                if n.startswith(copied) or (n.startswith("convs.") and ".efm." in n)]
+
 
 def _zero_residual_branches(layer: nn.TransformerEncoderLayer) -> None:
     # A pre-norm layer is x + SA(LN(x)) + FF(LN(.)): zero outputs of both branches make it the

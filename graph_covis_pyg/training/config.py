@@ -30,6 +30,9 @@ class TrainConfig:
         seed: seeds the model initialisation, the training draws and the validation groups.
         init_from: Graph-CoVis only: CoVisPose checkpoint to initialise ψ, EFMs, segment
             embeddings and the dense head from (``GraphCoVis.from_covispose``).
+        init_lr_scale: learning-rate multiplier for the parameters copied by ``init_from``
+            (1 trains them like the fresh node and pose modules; below 1 keeps the pairwise
+            features from being shaken while the fresh modules are still random).
         image_cache: folder for decoded images shared across runs (empty: memory only).
         model_overrides: changes to the preset's model config, as a nested dict.
     """
@@ -53,6 +56,7 @@ class TrainConfig:
     num_workers: int = 0
     seed: int = 0
     init_from: str = ""
+    init_lr_scale: float = 1.0
     image_cache: str = ""
     model_overrides: dict[str, Any] = field(default_factory=dict)
 
@@ -64,6 +68,8 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name}: must be >= 1, got {getattr(self, name)}")
         if self.lr <= 0:
             raise ValueError(f"TrainConfig.lr: must be > 0, got {self.lr}")
+        if not 0 < self.init_lr_scale <= 1:
+            raise ValueError(f"TrainConfig.init_lr_scale: must be in (0, 1], got {self.init_lr_scale}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -94,6 +94,16 @@ def _git_commit() -> str:
         return ""
 
 
+def _param_groups(model: nn.Module, cfg: TrainConfig) -> list[dict[str, Any]]:
+    """One AdamW group, or two when ``init_lr_scale`` slows the parameters copied by ``init_from``."""
+    if not (cfg.kind == "graphcovis" and cfg.init_from and cfg.init_lr_scale != 1):
+        return [{"params": list(model.parameters())}]
+    copied = set(model.covispose_parameter_names())
+    named = list(model.named_parameters())
+    return [{"params": [p for n, p in named if n not in copied]},
+            {"params": [p for n, p in named if n in copied], "lr": cfg.lr * cfg.init_lr_scale}]
+
+
 def _lr_lambda(cfg: TrainConfig, total_steps: int):
     def f(step: int) -> float:
         if step < cfg.warmup_steps:
@@ -195,7 +205,7 @@ def train(
     steps_per_epoch = math.ceil(cfg.epoch_size / (cfg.batch_size * world))
     if max_steps_per_epoch:
         steps_per_epoch = min(steps_per_epoch, max_steps_per_epoch)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, eps=cfg.adam_eps)
+    opt = torch.optim.AdamW(_param_groups(model, cfg), lr=cfg.lr, weight_decay=cfg.weight_decay, eps=cfg.adam_eps)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg, cfg.epochs * steps_per_epoch))
     loss_fn = covispose_loss if cfg.kind == "covispose" else graph_covis_loss
 

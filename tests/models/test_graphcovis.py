@@ -161,3 +161,20 @@ def test_mean_pooled_pose_decoder_is_independent_of_token_order():
     with torch.no_grad():
         torch.testing.assert_close(m.pose_decoder(x), m.pose_decoder(x.flip(1)), atol=1e-5, rtol=1e-5)
         assert m.pose_decoder.mlp[0].in_features == D
+
+
+def test_covispose_parameter_names_are_exactly_the_copied_ones():
+    # The parameters that depend on which CoVisPose model the copy came from are the copied ones.
+    def copy_of(seed: int) -> GraphCoVis:
+        cp = _covispose()
+        with torch.no_grad():
+            for p in cp.parameters():
+                p.add_(0.01 * seed)
+        torch.manual_seed(123)  # same fresh modules
+        return GraphCoVis.from_covispose(cp)
+
+    a, b = dict(copy_of(1).named_parameters()), dict(copy_of(2).named_parameters())
+    differ = {n for n in a if not torch.equal(a[n], b[n])}
+    names = copy_of(1).covispose_parameter_names()
+    assert set(names) == differ
+    assert any(".efm." in n for n in names) and any(n.startswith("features.") for n in names)

@@ -77,3 +77,18 @@ def test_refusals(tiny_root, tiny_config, tmp_path):
     torch.save({"format": "something-else/0"}, bad)
     with pytest.raises(CheckpointError, match="format"):
         load_checkpoint(bad)
+
+
+def test_init_lr_scale_slows_only_the_copied_parameters(tiny_root, tiny_config, tmp_path):
+    best = train(tiny_config("covispose", epochs=1), tiny_root, tmp_path / "cp", progress=False)
+    cfg = tiny_config("graphcovis", init_from=str(best), init_lr_scale=0.25)
+    model = loop_mod.GraphCoVis.from_covispose(load_model(best, kind="covispose"), cfg.model_config())
+    fresh, copied = loop_mod._param_groups(model, cfg)
+    assert copied["lr"] == pytest.approx(0.25 * cfg.lr) and "lr" not in fresh
+    ids = {id(p) for p in copied["params"]}
+    assert ids == {id(p) for n, p in model.named_parameters() if n in set(model.covispose_parameter_names())}
+    assert len(fresh["params"]) + len(copied["params"]) == len(list(model.parameters()))
+    # the default keeps one group
+    assert len(loop_mod._param_groups(model, tiny_config("graphcovis", init_from=str(best)))) == 1
+    with pytest.raises(ValueError, match="init_lr_scale"):
+        tiny_config("graphcovis", init_lr_scale=0)
