@@ -55,6 +55,7 @@ HERE = Path(__file__).resolve().parent
 DEFAULT_CHECKPOINT_DIR = HERE / "checkpoints"
 DEFAULT_DATA_DIR = HERE / "data"
 DEFAULT_OUT = HERE / "results"
+DEFAULT_RETRAIN_DIR = HERE / "retrain"
 #: Defaults of the synthetic benchmark: the dataset the shipped ``cpu`` checkpoints train on
 #: (``python -m datasets.synthetic --seed 0 --homes 600 --width 256``), so its test split is
 #: held out from their training. Change both together.
@@ -530,7 +531,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help=f"torch CPU threads (default: {DEFAULT_THREADS}; evaluation is many small forward passes, "
                         "which lose more than they gain from threads on shared cores)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: benchmarks/results)")
-    p.add_argument("--retrain", action="store_true", help="retrain the checkpoints first (not implemented yet)")
+    p.add_argument("--retrain", action="store_true",
+                   help="first reproduce the shipped cpu checkpoints from scratch (benchmarks/retrain.py: "
+                        "training data, both `graph-covis train` stages, export; about 2.5 CPU-hours, resumable) "
+                        "and evaluate those; with --smoke, tiny models in about a minute")
+    p.add_argument("--retrain-dir", type=Path, default=DEFAULT_RETRAIN_DIR,
+                   help="--retrain: training data, run folders and the exported checkpoints/ (default: benchmarks/retrain)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
     if args.groups_per_size is None:
@@ -540,15 +546,48 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return args
 
 
+def retrain_checkpoints(args: argparse.Namespace) -> Path:
+    """Run :func:`benchmarks.retrain.retrain` in ``args.retrain_dir``; returns its checkpoint folder.
+
+    ``--smoke`` keeps the recipe's stages and flags but trains tiny models for two steps on a
+    small dataset, to show the pipeline end to end in about a minute.
+    """
+    from benchmarks import retrain as rt
+
+    d = args.retrain_dir
+    extra: list[str] = ["--no-progress"] if args.no_progress else []
+    train_data = rt.TRAIN_DATA
+    if args.smoke:
+        from graph_covis_pyg.testing import TINY_MODEL
+
+        d.mkdir(parents=True, exist_ok=True)
+        tiny = d / "smoke_config.json"
+        from graph_covis_pyg.training.config import merge_nested
+
+        # the recipe's first stage sets the cpu preset's input size; the second must match it
+        model = merge_nested(TINY_MODEL, {"feature": {"image_height": 64, "num_columns": 32}})
+        tiny.write_text(json.dumps({"model_overrides": model, "bf16": False, "channels_last": False}))
+        extra += ["--config", str(tiny), "--epochs", "1", "--epoch-size", "8", "--batch-size", "4",
+                  "--max-steps-per-epoch", "2", "--val-groups", "2", "--warmup-steps", "1"]
+        train_data = (args.seed, SMOKE_HOMES, 128)
+    try:
+        rt.retrain(d / "data", d / "runs", d / "checkpoints", train_data=train_data, extra=extra, log=log)
+    except RuntimeError as exc:
+        raise BenchmarkError(str(exc)) from exc
+    return d / "checkpoints"
+
+
 def run(args: argparse.Namespace) -> int:
     """The benchmark; returns the exit code (raises :class:`BenchmarkError` on user errors)."""
     start = time.time()
-    if args.retrain:
-        raise BenchmarkError("--retrain is not implemented yet (the weights issue); train with `graph-covis train`")
     if args.groups_per_size < 1:
         raise BenchmarkError(f"--groups-per-size must be >= 1, got {args.groups_per_size}")
     if args.homes < 3:
         raise BenchmarkError(f"--homes must be >= 3 (the split needs a test home), got {args.homes}")
+    if args.retrain:
+        if args.preset != "cpu":
+            raise BenchmarkError("--retrain reproduces the cpu checkpoints; it takes no --preset paper")
+        args.checkpoint_dir = retrain_checkpoints(args)
     paths = checkpoint_paths(args.checkpoint_dir, args.preset)
     if args.out.exists() and not args.out.is_dir():
         raise BenchmarkError(f"--out {args.out} exists and is not a folder")
@@ -648,6 +687,8 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns the exit code."""
+    # torch_geometric's import triggers torch's own deprecation notice; users cannot act on it.
+    warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
     args = parse_args(argv)
     try:
         return run(args)

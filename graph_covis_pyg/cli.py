@@ -67,8 +67,14 @@ def _parse_overrides(items: list[str]) -> dict:
     return out
 
 
-def _run_train(args) -> int:
-    from .training import TrainConfig, train
+def train_config_from_args(args: argparse.Namespace):
+    """The :class:`~graph_covis_pyg.training.TrainConfig` that ``graph-covis train`` flags ask for.
+
+    Raises:
+        UsageError: on an invalid config or model override.
+    """
+    from .training import TrainConfig
+    from .training.config import merge_nested
 
     base = json.loads(Path(args.config).read_text()) if args.config else {}
     base["kind"] = args.kind
@@ -81,12 +87,26 @@ def _run_train(args) -> int:
     if args.init_from:
         base["init_from"] = str(Path(args.init_from).resolve())
     if args.set:
-        base["model_overrides"] = {**base.get("model_overrides", {}), **_parse_overrides(args.set)}
+        base["model_overrides"] = merge_nested(base.get("model_overrides", {}), _parse_overrides(args.set))
     try:
         cfg = TrainConfig.from_dict(base)
         cfg.model_config()  # validate overrides before any work
     except (TypeError, ValueError) as exc:
         raise UsageError(str(exc)) from exc
+    return cfg
+
+
+def parse_train_config(argv: list[str]):
+    """``graph-covis train`` arguments (``["train", kind, ...]``) -> their TrainConfig, without training."""
+    parser = argparse.ArgumentParser(prog="graph-covis")
+    _train_parser(parser.add_subparsers(dest="command", required=True))
+    return train_config_from_args(parser.parse_args(argv))
+
+
+def _run_train(args) -> int:
+    from .training import train
+
+    cfg = train_config_from_args(args)
     if not (Path(args.data) / "zind_partition.json").is_file():
         raise UsageError(f"{args.data}: not a data root (no zind_partition.json); "
                          "make one with `python -m datasets.synthetic --out DIR --homes N`")

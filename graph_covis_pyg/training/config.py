@@ -90,11 +90,12 @@ class TrainConfig:
     def model_config(self) -> CoVisPoseConfig | GraphCoVisConfig:
         """The preset's model config with :attr:`model_overrides` applied."""
         cls = CoVisPoseConfig if self.kind == "covispose" else GraphCoVisConfig
-        return cls.from_dict(_merge(cls.preset(self.preset).to_dict(), self.model_overrides))
+        return cls.from_dict(merge_nested(cls.preset(self.preset).to_dict(), self.model_overrides))
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+def merge_nested(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``base`` updated by ``over``, nested dicts merged key by key (neither is modified)."""
     out = dict(base)
     for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        out[k] = merge_nested(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out

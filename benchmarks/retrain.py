@@ -1,0 +1,137 @@
+"""``python -m benchmarks.zind --retrain``: the shipped ``cpu`` checkpoints, reproduced from scratch.
+
+The recipe below is the one place that says how ``benchmarks/checkpoints/*_cpu.pt`` were made:
+the training data (``python -m datasets.synthetic``), then ``graph-covis train covispose``,
+then ``graph-covis train graphcovis --init-from`` the first stage's ``best.pt``, then
+``graph-covis export`` of each ``best.pt`` with its metadata. ``tests/benchmarks/test_retrain.py``
+checks that the recipe's training configs equal the ones recorded in the shipped metadata.
+
+Every stage resumes: a run folder whose ``last.pt`` has all the stage's epochs is kept, one
+with an earlier ``last.pt`` continues with ``--resume``, so an interrupted ``--retrain`` picks up where it
+stopped. On the 2-core development machine the two stages took about 1 and 1.5 CPU-hours;
+the same seeds give the same data and draws, but a different thread count or CPU gives
+slightly different floating-point results, so retrained metrics match the shipped ones
+closely, not bit for bit.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+#: ``(seed, homes, width)`` of the training data: ``python -m datasets.synthetic --seed 0
+#: --homes 600 --width 256``. Its test split is what ``python -m benchmarks.zind`` evaluates.
+TRAIN_DATA = (0, 600, 256)
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One ``graph-covis train`` run: ``kind`` and the flags after ``--data/--out``.
+
+    ``{runs}`` in a flag is replaced by the runs folder (e.g. the previous stage's ``best.pt``).
+    """
+
+    kind: str
+    flags: tuple[str, ...] = field(default_factory=tuple)
+
+    def argv(self, data: Path, runs: Path, extra: Sequence[str] = ()) -> list[str]:
+        """``graph-covis`` arguments of this stage (without the program name)."""
+        flags = [f.replace("{runs}", str(runs)) for f in self.flags]
+        return ["train", self.kind, "--data", str(data), "--out", str(runs / self.kind), *flags, *extra]
+
+
+#: The shipped ``cpu`` checkpoints' recipe. The ``--set`` flags repeat today's ``cpu`` preset
+#: values because the CoVisPose run was started with them (its recorded config holds them).
+RECIPE: tuple[Stage, ...] = (
+    Stage("covispose", ("--epochs", "40", "--batch-size", "16",
+                        "--set", "feature.image_height=64", "--set", "feature.num_columns=32",
+                        "--set", "loss.beta_t=0.2", "--set", "loss.beta_match=1")),
+    Stage("graphcovis", ("--init-from", "{runs}/covispose/best.pt", "--init-lr-scale", "0.1", "--epochs", "20")),
+)
+
+
+def training_data_ready(data: Path, train_data: tuple[int, int, int] = TRAIN_DATA) -> bool:
+    """Whether ``data`` holds the complete synthetic dataset ``(seed, homes, width)`` of this generator."""
+    from graph_covis_pyg.synthetic import GENERATOR_VERSION
+    from graph_covis_pyg.synthetic.generate import MANIFEST_FILE, PARTITION_FILE
+
+    try:
+        manifest = json.loads((data / MANIFEST_FILE).read_text())
+    except (OSError, ValueError):
+        return False
+    seed, homes, width = train_data
+    want = {"generator_version": GENERATOR_VERSION, "seed": seed, "homes": homes, "width": width}
+    return (data / PARTITION_FILE).is_file() and "splits" not in manifest and all(
+        manifest.get(k) == v for k, v in want.items())
+
+
+def finished(run: Path, epochs: int) -> bool:
+    """Whether ``run/last.pt`` has completed ``epochs`` epochs."""
+    last = run / "last.pt"
+    if not last.is_file():
+        return False
+    from graph_covis_pyg.training import load_checkpoint
+
+    return int(load_checkpoint(last)["epoch"]) >= epochs
+
+
+def retrain(
+    data_dir: str | os.PathLike,
+    runs_dir: str | os.PathLike,
+    checkpoint_dir: str | os.PathLike,
+    *,
+    recipe: Sequence[Stage] = RECIPE,
+    train_data: tuple[int, int, int] = TRAIN_DATA,
+    extra: Sequence[str] = (),
+    log: Callable[[str], None] = print,
+) -> dict[str, Path]:
+    """Generate the training data, train every stage of ``recipe`` and export each ``best.pt``.
+
+    Args:
+        data_dir: where the training data is written (kept and reused when complete).
+        runs_dir: one run folder per stage, ``runs_dir/<kind>``.
+        checkpoint_dir: receives ``<kind>_cpu.pt`` and ``<kind>_cpu.json`` of each stage.
+        recipe: the stages (default: :data:`RECIPE`).
+        train_data: ``(seed, homes, width)`` of the synthetic training data.
+        extra: flags appended to every ``graph-covis train`` call (tests: tiny runs).
+
+    Returns:
+        ``{kind: exported checkpoint path}``.
+
+    Raises:
+        RuntimeError: naming the stage whose command failed.
+    """
+    from graph_covis_pyg.cli import main as graph_covis
+    from graph_covis_pyg.cli import parse_train_config
+    from graph_covis_pyg.synthetic import generate_dataset
+
+    data, runs, out = Path(data_dir), Path(runs_dir), Path(checkpoint_dir)
+    seed, homes, width = train_data
+    if training_data_ready(data, train_data):
+        log(f"training data: reusing {data}")
+    else:
+        log(f"training data: {homes} synthetic homes, seed {seed}, width {width} -> {data}")
+        generate_dataset(data, homes=homes, seed=seed, width=width, overwrite=True)
+    runs.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
+    exported: dict[str, Path] = {}
+    for stage in recipe:
+        run = runs / stage.kind
+        argv = stage.argv(data, runs, extra)
+        if finished(run, parse_train_config(argv).epochs):
+            log(f"{stage.kind}: {run} is finished, kept")
+        else:
+            resume = (run / "last.pt").is_file()
+            log(f"{stage.kind}: {'resuming' if resume else 'training'} in {run}")
+            rc = graph_covis(argv + (["--resume"] if resume else []))
+            if rc != 0:
+                raise RuntimeError(f"retrain: `graph-covis {' '.join(argv)}` exited with {rc}")
+        target = out / f"{stage.kind}_cpu.pt"
+        rc = graph_covis(["export", str(run / "best.pt"), "--out", str(target), "--data", str(data),
+                          "--synthetic", ",".join(map(str, train_data))])
+        if rc != 0:
+            raise RuntimeError(f"retrain: exporting {run / 'best.pt'} exited with {rc}")
+        exported[stage.kind] = target
+    return exported

@@ -1,0 +1,74 @@
+"""``python -m benchmarks.zind --retrain``: the recipe matches the shipped metadata; the pipeline runs."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+if str(REPO) not in sys.path:  # benchmarks/ is a repo-root folder, not an installed package
+    sys.path.insert(0, str(REPO))
+
+from benchmarks import retrain as rt  # noqa: E402
+from benchmarks import zind  # noqa: E402
+from graph_covis_pyg.cli import parse_train_config  # noqa: E402
+from graph_covis_pyg.training import TrainConfig  # noqa: E402
+
+SHIPPED = REPO / "benchmarks" / "checkpoints"
+#: fields that name this machine's folders, not the recipe
+LOCAL_FIELDS = ("image_cache", "init_from")
+
+
+@pytest.mark.parametrize("stage", rt.RECIPE, ids=lambda s: s.kind)
+def test_recipe_is_the_shipped_training_config(stage):
+    meta_path = SHIPPED / f"{stage.kind}_cpu.json"
+    if not meta_path.is_file():
+        pytest.skip(f"{meta_path} is not shipped yet")
+    meta = json.loads(meta_path.read_text())
+    cfg = parse_train_config(stage.argv(Path("/data"), Path("/runs"))).to_dict()
+    shipped = TrainConfig.from_dict(meta["train_config"]).to_dict()  # fields added since default
+    for k in LOCAL_FIELDS:
+        cfg.pop(k), shipped.pop(k)
+    assert cfg == shipped
+    assert tuple(meta["data"]["synthetic"][k] for k in ("seed", "homes", "width")) == rt.TRAIN_DATA
+
+
+def test_recipe_chains_the_stages():
+    first, second = rt.RECIPE
+    cfg = parse_train_config(second.argv(Path("/data"), Path("/runs")))
+    assert (first.kind, second.kind) == ("covispose", "graphcovis")
+    assert cfg.init_from == str(Path("/runs") / first.kind / "best.pt")
+
+
+def test_smoke_retrain_trains_exports_and_evaluates_its_own_checkpoints(tmp_path):
+    d = tmp_path / "rt"
+    args = ["--smoke", "--retrain", "--retrain-dir", str(d), "--out", str(tmp_path / "out"),
+            "--data-dir", str(tmp_path / "bench"), "--threads", "1", "--no-progress"]
+    assert zind.main(args) == 0
+    results = json.loads((tmp_path / "out" / "results.json").read_text())
+    for kind in zind.KINDS:
+        pt, meta = d / "checkpoints" / f"{kind}_cpu.pt", d / "checkpoints" / f"{kind}_cpu.json"
+        assert json.loads(meta.read_text())["sha256"] == zind.sha256(pt)
+        assert results["config"]["checkpoints"][kind]["sha256"] == zind.sha256(pt)
+        assert rt.finished(d / "runs" / kind, 1)
+    gmeta = json.loads((d / "checkpoints" / "graphcovis_cpu.json").read_text())
+    assert gmeta["train_config"]["init_from"] == str(d / "runs" / "covispose" / "best.pt")
+    assert gmeta["train_config"]["init_lr_scale"] == 0.1
+
+    # a rerun keeps finished stages; a stage asked for more epochs than its last.pt has is not finished
+    assert not rt.finished(d / "runs" / "graphcovis", 2)
+    before = {k: (d / "runs" / k / "last.pt").stat().st_mtime_ns for k in zind.KINDS}
+    assert zind.main(args) == 0
+    assert before == {k: (d / "runs" / k / "last.pt").stat().st_mtime_ns for k in zind.KINDS}
+
+
+def test_training_data_ready_checks_the_manifest(tmp_path):
+    from graph_covis_pyg.synthetic import generate_dataset
+
+    root = generate_dataset(tmp_path / "d", homes=3, seed=5, width=64, progress=False)
+    assert rt.training_data_ready(root, (5, 3, 64))
+    assert not rt.training_data_ready(root, (6, 3, 64))
+    assert not rt.training_data_ready(root, (5, 3, 128))
+    assert not rt.training_data_ready(tmp_path / "missing", (5, 3, 64))
