@@ -4,6 +4,7 @@ from typing import Any
 
 import torch
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from torch_geometric.nn.conv import MessagePassing
 from torch_geometric.utils import degree
@@ -95,8 +96,11 @@ class GraphCoVisConv(MessagePassing):
                     m.reset_parameters()
 
     # The decoder's self-attention step depends on the query node only, so it runs once per
-    # node instead of once per edge; cross-attention and feed-forward run per edge. Together
-    # they equal ``self.mcm(x_i, memory)`` (tested).
+    # node instead of once per edge. In the cross-attention, the query projection depends on the
+    # target node only and the key/value projections of the memory's node half on the source
+    # node only, so those run once per node too; only the edge half's keys/values, the attention
+    # itself and the feed-forward run per edge. Together they equal ``self.mcm(x_i, x_j ‖ e_ji)``
+    # (tested).
     def _self_attention_step(self, x: Tensor) -> Tensor:
         m = self.mcm
         if self.norm_first:
@@ -104,13 +108,39 @@ class GraphCoVisConv(MessagePassing):
             return x + m.dropout1(m.self_attn(h, h, h, need_weights=False)[0])
         return m.norm1(x + m.dropout1(m.self_attn(x, x, x, need_weights=False)[0]))
 
-    def _cross_and_ff_step(self, q: Tensor, memory: Tensor) -> Tensor:
+    def _in_proj(self, t: Tensor, which: int) -> Tensor:
+        """The cross-attention's query (0), key (1) or value (2) projection of ``t [..., D]``."""
+        a, d = self.mcm.multihead_attn, self.d_model
+        return F.linear(t, a.in_proj_weight[which * d:(which + 1) * d], a.in_proj_bias[which * d:(which + 1) * d])
+
+    def _node_projections(self, x: Tensor, query: Tensor) -> dict[str, Tensor]:
         m = self.mcm
+        q_in = m.norm2(query) if self.norm_first else query
+        return {"q": self._in_proj(q_in, 0), "kx": self._in_proj(x, 1), "vx": self._in_proj(x, 2)}
+
+    def _cross_and_ff_step(self, query: Tensor, q: Tensor, k: Tensor, v: Tensor) -> Tensor:
+        m, a = self.mcm, self.mcm.multihead_attn
+        e, length, d = q.shape
+        h = self.nhead
+
+        def heads(t: Tensor) -> Tensor:  # [E, T, D] -> [E, H, T, D / H]
+            return t.view(e, t.shape[1], h, d // h).transpose(1, 2)
+
+        att = F.scaled_dot_product_attention(heads(q), heads(k), heads(v),
+                                             dropout_p=a.dropout if self.training else 0.0)
+        att = a.out_proj(att.transpose(1, 2).reshape(e, length, d))
         if self.norm_first:
-            q = q + m.dropout2(m.multihead_attn(m.norm2(q), memory, memory, need_weights=False)[0])
-            return q + m.dropout3(m.linear2(m.dropout(m.activation(m.linear1(m.norm3(q))))))
-        q = m.norm2(q + m.dropout2(m.multihead_attn(q, memory, memory, need_weights=False)[0]))
-        return m.norm3(q + m.dropout3(m.linear2(m.dropout(m.activation(m.linear1(q))))))
+            y = query + m.dropout2(att)
+            return y + m.dropout3(m.linear2(m.dropout(m.activation(m.linear1(m.norm3(y))))))
+        y = m.norm2(query + m.dropout2(att))
+        return m.norm3(y + m.dropout3(m.linear2(m.dropout(m.activation(m.linear1(y))))))
+
+    def _propagate(self, x: Tensor, edge_index: Tensor, edge_attr: Tensor, n: int) -> Tensor:
+        query = self._self_attention_step(x)
+        out = self.propagate(edge_index, query=query, **self._node_projections(x, query),
+                             ke=self._in_proj(edge_attr, 1), ve=self._in_proj(edge_attr, 2), size=(n, n))
+        has_in = degree(edge_index[1], n, dtype=torch.long) > 0
+        return torch.where(has_in.view(-1, 1, 1), out, x)
 
     def forward(self, x: Tensor, edge_index: Tensor, edge_attr: Tensor) -> tuple[Tensor, Tensor]:
         r"""Runs one message-passing step.
@@ -129,11 +159,7 @@ class GraphCoVisConv(MessagePassing):
         check_shape(edge_attr, ("E", "Le", "D"), "edge_attr", E=e, D=self.d_model)
 
         edge_attr = self.efm(edge_attr)
-        query = self._self_attention_step(x)
-        out = self.propagate(edge_index, query=query, x=x, edge_attr=edge_attr, size=(n, n))
-        has_in = degree(edge_index[1], n, dtype=torch.long) > 0
-        out = torch.where(has_in.view(-1, 1, 1), out, x)
-        return out, edge_attr
+        return self._propagate(x, edge_index, edge_attr, n), edge_attr
 
     def node_update(self, x: Tensor, edge_index: Tensor, edge_attr: Tensor) -> Tensor:
         r"""The node half of :meth:`forward` (MCM and NFM) from edge features the EFM has
@@ -153,13 +179,10 @@ class GraphCoVisConv(MessagePassing):
         n = check_shape(x, ("N", "L", "D"), "x", D=self.d_model)["N"]
         e = check_edge_index(edge_index, n)
         check_shape(edge_attr, ("E", "Le", "D"), "edge_attr", E=e, D=self.d_model)
-        query = self._self_attention_step(x)
-        out = self.propagate(edge_index, query=query, x=x, edge_attr=edge_attr, size=(n, n))
-        has_in = degree(edge_index[1], n, dtype=torch.long) > 0
-        return torch.where(has_in.view(-1, 1, 1), out, x)
+        return self._propagate(x, edge_index, edge_attr, n)
 
-    def message(self, query_i: Tensor, x_j: Tensor, edge_attr: Tensor) -> Tensor:
-        return self._cross_and_ff_step(query_i, torch.cat([x_j, edge_attr], dim=1))
+    def message(self, query_i: Tensor, q_i: Tensor, kx_j: Tensor, vx_j: Tensor, ke: Tensor, ve: Tensor) -> Tensor:
+        return self._cross_and_ff_step(query_i, q_i, torch.cat([kx_j, ke], dim=1), torch.cat([vx_j, ve], dim=1))
 
     def __repr__(self) -> str:
         return (
