@@ -27,3 +27,19 @@ def test_plot_two_runs_and_refuse_missing(tmp_path):
     assert plot_curves.main([str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(out)]) == 0
     assert Image.open(out).size[0] > 1000
     assert plot_curves.main([str(tmp_path / "nope"), "--out", str(out)]) == 2
+
+
+def test_chain_offsets_each_run_by_the_previous_total(tmp_path, monkeypatch):
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.csv").write_text(HEADER + "".join(
+            f"{e},{0.1 * e},{9.0 / e},{4.0 / e},{2.0 / e},{1.0 / e},{30.0 / e}\n" for e in (1, 2, 3)))
+    drawn = []
+    import matplotlib.axes
+
+    real_plot = matplotlib.axes.Axes.plot
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot",
+                        lambda self, x, y, **kw: drawn.append(list(x)) or real_plot(self, x, y, **kw))
+    plot_curves.plot_runs([tmp_path / "a", tmp_path / "b"], tmp_path / "c.png", chain=True)
+    starts = sorted({round(xs[0], 9) for xs in drawn})
+    assert starts == [0.1, 0.4]  # run b starts after run a's 0.3 CPU-hours
