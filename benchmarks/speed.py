@@ -217,8 +217,13 @@ def bench_origin_selection(model: GraphCoVis, device: torch.device, plan: Plan) 
         row["max_diff_selected_vs_all"] = float(np.abs(sel.poses - ref.poses).max())
         row["max_diff_naive_vs_all"] = float(np.abs(naive - ref.hypotheses).max())
         row["same_origin"] = sel.origin == ref.origin == shared.origin
-        row["identical"] = bool(row["same_origin"] and max(
-            row["max_diff_shared_vs_all"], row["max_diff_selected_vs_all"], row["max_diff_naive_vs_all"]) <= 1e-5)
+        # fp32 tolerance as torch.allclose's (atol + rtol * |reference|): the paths batch the
+        # same arithmetic in differently shaped matmuls, whose blocking differs with threads
+        close = (np.allclose(shared.hypotheses, ref.hypotheses, rtol=1e-5, atol=1e-5)
+                 and np.allclose(sel.poses, ref.poses, rtol=1e-5, atol=1e-5)
+                 and np.allclose(naive, ref.hypotheses, rtol=1e-5, atol=1e-5))
+        row["max_abs_pose"] = float(np.abs(ref.hypotheses).max())
+        row["identical"] = bool(row["same_origin"] and close)
         ok &= row["identical"]
         rows.append(row)
     n5 = [r for r in rows if r["n"] == 5]
