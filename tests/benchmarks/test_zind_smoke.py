@@ -156,8 +156,10 @@ def test_user_errors_exit_2_with_one_line(tiny_checkpoints, tmp_path, capsys):
     assert zind.main(_args(empty, tmp_path / "o", tmp_path / "d")) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "covispose_cpu.pt" in err
-    assert zind.main(_args(tiny_checkpoints, tmp_path / "o", tmp_path / "d", "--retrain")) == 2
-    assert "not implemented" in capsys.readouterr().err
+    assert zind.main(_args(tiny_checkpoints, tmp_path / "o", tmp_path / "d", "--retrain", "--preset", "paper",
+                           "--retrain-dir", str(tmp_path / "rt"))) == 2
+    assert "--retrain reproduces the cpu checkpoints" in capsys.readouterr().err
+    assert not (tmp_path / "rt").exists()
     paper = _save_tiny(tmp_path / "paper", train_config={"preset": "paper"})
     assert zind.main(_args(paper, tmp_path / "o", tmp_path / "d")) == 2
     assert "--preset paper" in capsys.readouterr().err
