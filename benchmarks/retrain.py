@@ -8,7 +8,7 @@ checks that the recipe's training configs equal the ones recorded in the shipped
 
 Every stage resumes: a run folder whose ``last.pt`` has all the stage's epochs is kept, one
 with an earlier ``last.pt`` continues with ``--resume``, so an interrupted ``--retrain`` picks up where it
-stopped. On the 2-core development machine the two stages took about 1 and 1.5 CPU-hours;
+stopped. On the 2-core development machine the two stages took 1.3 and 3.0 CPU-hours (2.5 wall-hours at 2 threads);
 the same seeds give the same data and draws, but a different thread count or CPU gives
 slightly different floating-point results, so retrained metrics match the shipped ones
 closely, not bit for bit.
