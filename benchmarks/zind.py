@@ -166,11 +166,37 @@ def load_models(paths: dict[str, Path], preset: str, device: str) -> tuple[dict[
             raise BenchmarkError(f"{path}: cannot build the model it describes ({exc})") from exc
         models[kind] = model.to(device).eval()
         info[kind] = {"path": str(path), "sha256": sha256(path), "preset": trained,
-                      "model_config": ckpt["model_config"]}
+                      "model_config": ckpt["model_config"], "trained_on": _trained_on(path)}
     heights = {k: info[k]["model_config"]["feature"]["image_height"] for k in models}
     if len(set(heights.values())) != 1:
         raise BenchmarkError(f"the checkpoints see different image heights {heights}; both must see the same images")
     return models, info
+
+
+def _trained_on(path: Path) -> dict[str, Any] | None:
+    """The ``data`` record of the metadata JSON beside an exported checkpoint (``None`` without one)."""
+    try:
+        return json.loads(path.with_suffix(".json").read_text()).get("data")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def leakage_warning(trained_on: dict[str, Any] | None, seed: int, homes: int, version: str) -> str | None:
+    """Why the synthetic test split ``(seed, homes)`` may not be held out from a checkpoint's training data.
+
+    Home ``i`` of a seed is the same home whatever the number of homes, but the train / val /
+    test partition depends on that number: the same seed with another ``homes`` can put this
+    test split's homes in the training split. Another seed (or generator version) gives other
+    homes. Returns ``None`` when the test split is held out or the checkpoint does not say what
+    it was trained on.
+    """
+    syn = (trained_on or {}).get("synthetic")
+    if not syn or syn.get("generator_version") != version or syn.get("seed") != seed:
+        return None
+    if syn.get("homes") != homes:
+        return (f"it was trained on seed {seed} with {syn.get('homes')} homes; the test split of {homes} homes "
+                "is partitioned differently and may contain its training homes")
+    return None
 
 
 def image_height(info: dict[str, Any]) -> int:
@@ -618,6 +644,11 @@ def run(args: argparse.Namespace) -> int:
                 f"{width}x{width // 2} px")
         config.update({"data": "synthetic", "generator_version": GENERATOR_VERSION, "homes": args.homes,
                        "width": width})
+        for kind, i in info.items():
+            warning = leakage_warning(i["trained_on"], args.seed, args.homes, GENERATOR_VERSION)
+            if warning:
+                log(f"warning: {Path(i['path']).name}: {warning}")
+                config.setdefault("warnings", []).append(f"{kind}: {warning}")
     else:
         root = args.zind_root.resolve()
         spaces, split = load_eval_spaces(root, min(GROUP_SIZES))

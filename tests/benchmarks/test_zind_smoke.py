@@ -194,3 +194,26 @@ def test_real_sample_tour(tiny_checkpoints, tmp_path, capsys):
     rows = res["tables"]["by_size"]["rows"]
     assert {r["source"] for r in rows} == {"ours", PAPER_SOURCE}
     assert os.path.isfile(out / "results.md")
+
+
+def test_leakage_warning_only_for_the_same_seed_with_another_partition():
+    syn = {"synthetic": {"seed": 0, "homes": 600, "width": 256, "generator_version": "v"}}
+    assert zind.leakage_warning(syn, 0, 600, "v") is None  # the shipped case: held out
+    assert "600 homes" in zind.leakage_warning(syn, 0, 300, "v")
+    assert zind.leakage_warning(syn, 1, 300, "v") is None  # other seed: other homes
+    assert zind.leakage_warning(syn, 0, 300, "w") is None  # other generator: other homes
+    assert zind.leakage_warning(None, 0, 300, "v") is None
+    assert zind.leakage_warning({"root": "/x"}, 0, 300, "v") is None
+
+
+def test_smoke_warns_when_checkpoints_were_trained_on_this_seeds_other_partition(tmp_path, capsys):
+    from graph_covis_pyg.synthetic import GENERATOR_VERSION
+
+    ckpt = _save_tiny(tmp_path / "ckpt")
+    for kind in zind.KINDS:
+        (ckpt / f"{kind}_cpu.json").write_text(json.dumps({"data": {"synthetic": {
+            "seed": 0, "homes": 40, "width": 256, "generator_version": GENERATOR_VERSION}}}))
+    assert zind.main(_args(ckpt, tmp_path / "o", tmp_path / "d", "--groups-per-size", "1")) == 0
+    assert capsys.readouterr().out.count("may contain its training homes") == 2
+    warnings = json.loads((tmp_path / "o" / "results.json").read_text())["config"]["warnings"]
+    assert len(warnings) == 2 and warnings[0].startswith("covispose:")
