@@ -24,7 +24,7 @@ does not depend on the weights):
    matmul peak measured in the same run (best of several ``2048³`` products), fp32 work against
    the fp32 peak, bf16 work against the bf16 peak.
 5. **speedups**: inference options measured side by side (inference mode, the fused attention
-   fast path, channels-last, bf16 autocast).
+   fast path, the trunk's channels-last default against NCHW, bf16 autocast).
 6. **scaling**: time and peak memory of one group's inference against ``N = 2..32``, for the
    complete graph (``predict_group(hypotheses="selected")``) and for k-NN edge sets
    (:func:`~graph_covis_pyg.sparse.predict_group_sparse`, ``k = 4``, both first passes). Each
@@ -35,8 +35,9 @@ does not depend on the weights):
 
 Output in ``--out`` (default ``benchmarks/results/speed``): ``speed.json`` (every figure and the
 run's settings) and ``speed.png`` (time and peak memory against ``N``). Timings are the best of a
-few repetitions after a warm-up; on a shared machine compare the ratios inside one run, not
-absolute times across runs. Exits with 1 when an equality check fails (after writing).
+few repetitions after a warm-up; the contenders of each comparison (sections 1, 2 and 5) are
+timed round-robin, so that a slow spell of a shared machine hits all of them. Compare the ratios
+inside one run, not absolute times across runs. Exits with 1 when an equality check fails (after writing).
 """
 from __future__ import annotations
 
@@ -86,12 +87,13 @@ class Plan:
     scaling_sizes: tuple[int, ...] = (2, 3, 4, 5, 8, 12, 16, 24, 32)
     k: int = 4
     reps: int = 3  # timed repetitions after one warm-up (fewer for slow items)
+    compare_reps: int = 9  # round-robin repetitions of the side-by-side comparisons
     matmul_size: int = 2048
 
     @classmethod
     def smoke(cls) -> "Plan":
         return cls(origin_sizes=(3, 5), mp_sizes=(3, 4, 5), train_batches=(1, 2),
-                   scaling_sizes=(3, 8), reps=1, matmul_size=256)
+                   scaling_sizes=(3, 8), reps=1, compare_reps=2, matmul_size=256)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -114,6 +116,23 @@ def _time(f: Callable[[], Any], device: torch.device, reps: int, warmup: int = 1
         _sync(device)
         ts.append(time.perf_counter() - t0)
     return {"best_s": min(ts), "median_s": statistics.median(ts)}
+
+
+def _time_side_by_side(fns: dict[str, Callable[[], Any]], device: torch.device, reps: int) -> dict[str, float]:
+    """Best wall time (s) of each of ``fns``, timed round-robin (one call of each per round,
+    ``reps`` rounds after one warm-up round), so that a slow spell of a shared machine hits
+    every contender alike instead of one of them."""
+    for f in fns.values():
+        f()
+    _sync(device)
+    ts: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(max(1, reps)):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            f()
+            _sync(device)
+            ts[k].append(time.perf_counter() - t0)
+    return {k: min(v) for k, v in ts.items()}
 
 
 def _images(n: int, height: int, seed: int = 0) -> torch.Tensor:
@@ -204,10 +223,11 @@ def bench_origin_selection(model: GraphCoVis, device: torch.device, plan: Plan) 
         imgs = _images(n, h).to(device)
         ref = predict_group(model, imgs, hypotheses="all")
         row: dict[str, Any] = {"n": n}
-        row["single_s"] = _time(lambda: _single_forward(model, imgs), device, plan.reps)["best_s"]
-        row["naive_s"] = _time(lambda: _naive_origin_run(model, imgs), device, max(1, plan.reps - 1))["best_s"]
+        fns = {"single": lambda: _single_forward(model, imgs), "naive": lambda: _naive_origin_run(model, imgs)}
         for mode in ("all", "shared", "selected"):
-            row[f"{mode}_s"] = _time(lambda: predict_group(model, imgs, hypotheses=mode), device, plan.reps)["best_s"]
+            fns[mode] = lambda mode=mode: predict_group(model, imgs, hypotheses=mode)
+        for key, s in _time_side_by_side(fns, device, plan.compare_reps).items():
+            row[f"{key}_s"] = s
         for key in ("naive", "all", "shared", "selected"):
             row[f"{key}_ratio"] = row[f"{key}_s"] / row["single_s"]
         shared = predict_group(model, imgs, hypotheses="shared")
@@ -262,8 +282,9 @@ def bench_message_passing(cfg: GraphCoVisConfig, device: torch.device, plan: Pla
     with torch.inference_mode():
         xb, eb = conv(x, batch.edge_index, e)
         xl, el = _loop_conv(conv, x, e, plan.mp_sizes)
-        tb = _time(lambda: conv(x, batch.edge_index, e), device, plan.reps)["best_s"]
-        tl = _time(lambda: _loop_conv(conv, x, e, plan.mp_sizes), device, max(1, plan.reps - 1))["best_s"]
+        t = _time_side_by_side({"batched": lambda: conv(x, batch.edge_index, e),
+                                "loop": lambda: _loop_conv(conv, x, e, plan.mp_sizes)}, device, plan.compare_reps)
+        tb, tl = t["batched"], t["loop"]
     diff = max(float((xb - xl).abs().max()), float((eb - el).abs().max()))
     with torch.inference_mode():
         fb = _count_flops(lambda: conv(x, batch.edge_index, e))
@@ -308,7 +329,7 @@ def _train_step_fn(model: GraphCoVis, opt: torch.optim.Optimizer, batch: Batch, 
 
 
 def _train_setup(cfg: GraphCoVisConfig, device: torch.device, batch_size: int):
-    model = _build(cfg, device).train().to(memory_format=torch.channels_last)
+    model = _build(cfg, device).train()
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
     sizes = [(3, 4, 5)[i % 3] for i in range(batch_size)]
     batch = _train_batch(cfg, sizes, device)
@@ -335,8 +356,8 @@ def bench_flops(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.device, 
     inf_flops = _count_flops(lambda: predict_group(model, imgs, hypotheses="selected"))
     out: dict[str, Any] = {"inference_n": 5, "inference_gflop": inf_flops / 1e9}
     times = {v["name"]: v["s"] for v in speedups["rows"]}
-    for name, key, prec in (("inference_fp32", "baseline", "fp32"), ("inference_fp32_channels_last", "channels_last", "fp32"),
-                            ("inference_bf16", "bf16", "bf16"), ("inference_bf16_channels_last", "channels_last+bf16", "bf16")):
+    for name, key, prec in (("inference_fp32", "baseline", "fp32"), ("inference_fp32_nchw_trunk", "nchw_trunk", "fp32"),
+                            ("inference_bf16", "bf16", "bf16"), ("inference_bf16_nchw_trunk", "nchw_trunk+bf16", "bf16")):
         s = times[key]
         out[name] = {"s": s, "gflops": inf_flops / s / 1e9, "peak_used": prec,
                      "utilisation": inf_flops / s / 1e9 / peak[f"{prec}_gflops"]}
@@ -361,16 +382,17 @@ def bench_speedups(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.devic
     h = cfg.feature.image_height
     imgs = _images(5, h).to(device)
     ref = predict_group(model, imgs, hypotheses="selected").poses
-    cl = copy.deepcopy(model).to(memory_format=torch.channels_last)
+    nchw = copy.deepcopy(model).to(memory_format=torch.contiguous_format)
     bf16 = lambda: torch.autocast(device.type, dtype=torch.bfloat16)  # noqa: E731
     variants: list[tuple[str, Callable[[], Any], str]] = [
-        ("baseline", lambda: predict_group(model, imgs, hypotheses="selected"), "fp32, inference_mode, fast path on"),
+        ("baseline", lambda: predict_group(model, imgs, hypotheses="selected"),
+         "fp32, inference_mode, fast path on, channels-last trunk (the default)"),
         ("mha_fastpath_off", None, "nn.MultiheadAttention/TransformerEncoderLayer fused fast path disabled"),
         ("no_grad_forward", None, "model(data) under no_grad instead of inference_mode (single forward)"),
         ("inference_mode_forward", None, "model(data) under inference_mode (single forward)"),
-        ("channels_last", lambda: predict_group(cl, imgs, hypotheses="selected"), "model.to(channels_last)"),
+        ("nchw_trunk", lambda: predict_group(nchw, imgs, hypotheses="selected"), "model.to(memory_format=contiguous_format)"),
         ("bf16", None, "torch.autocast bf16"),
-        ("channels_last+bf16", None, "both"),
+        ("nchw_trunk+bf16", None, "both"),
     ]
     n = imgs.shape[0]
     data = Data(img=imgs, edge_index=complete_edge_index(n).to(device), node_rank=torch.arange(n, device=device), num_nodes=n)
@@ -392,12 +414,13 @@ def bench_speedups(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.devic
         return f
 
     fns = {"mha_fastpath_off": fastpath_off, "no_grad_forward": fwd(torch.no_grad),
-           "inference_mode_forward": fwd(torch.inference_mode), "bf16": with_bf16(model), "channels_last+bf16": with_bf16(cl)}
+           "inference_mode_forward": fwd(torch.inference_mode), "bf16": with_bf16(model), "nchw_trunk+bf16": with_bf16(nchw)}
+    calls = {name: f or fns[name] for name, f, _ in variants}
+    times = _time_side_by_side(calls, device, plan.compare_reps)
     rows = []
-    for name, f, note in variants:
-        f = f or fns[name]
-        s = _time(f, device, plan.reps)["best_s"]
-        out = f()
+    for name, _, note in variants:
+        s = times[name]
+        out = calls[name]()
         diff = float(np.abs(out.poses - ref).max()) if hasattr(out, "poses") else None
         rows.append({"name": name, "s": s, "note": note, "max_pose_diff_vs_baseline": diff})
     # Each option against what it replaces: inference_mode against no_grad (both single
@@ -517,7 +540,7 @@ def _print_summary(res: dict[str, Any]) -> None:
     for r in res["training"]["rows"]:
         print(f"training batch {r['batch_size']}: {r['step_s']:.3f} s/step, {r['groups_per_s']:.2f} groups/s")
     f = res["flops"]
-    for key in ("inference_fp32", "inference_fp32_channels_last", "inference_bf16", "inference_bf16_channels_last", "train_step"):
+    for key in ("inference_fp32", "inference_fp32_nchw_trunk", "inference_bf16", "inference_bf16_nchw_trunk", "train_step"):
         v = f[key]
         print(f"{key}: {v['gflops']:.0f} GFLOP/s = {100 * v['utilisation']:.0f}% of the {v['peak_used']} peak")
     for r in res["speedups"]["rows"]:

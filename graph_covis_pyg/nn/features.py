@@ -203,8 +203,10 @@ class FeatureExtractor(nn.Module):
             Nothing is ever downloaded. (default: :obj:`None`)
 
     Images may be ``uint8`` (0..255) or float (0..1); ImageNet normalisation happens inside.
-    Works with ``model.to(memory_format=torch.channels_last)`` (the input is converted to
-    match) and under ``torch.autocast("cpu", dtype=torch.bfloat16)``.
+    The convolution weights are channels-last from construction (faster on CPU; the input is
+    converted to match); ``model.to(memory_format=torch.contiguous_format)`` turns that off,
+    with the same results up to fp32 rounding. Works under
+    ``torch.autocast("cpu", dtype=torch.bfloat16)``.
     """
 
     def __init__(
@@ -272,6 +274,10 @@ class FeatureExtractor(nn.Module):
             self.encoder = nn.Identity()
         self.register_buffer("mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(_STD).view(1, 3, 1, 1), persistent=False)
+        # Channels-last convolutions from the start: oneDNN runs them without a layout reorder
+        # per call, and ResNet's max-pool is ~15x faster on channels-last input than on NCHW.
+        # `python -m benchmarks.speed` row "nchw_trunk" measures the difference.
+        self.to(memory_format=torch.channels_last)
 
     def load_backbone_weights(self, path: str | Path) -> None:
         """Load a torchvision ResNet ``state_dict`` file (e.g. ImageNet weights) into the trunk.

@@ -180,8 +180,7 @@ def train(
     else:
         model = build_model(cfg.kind, model_cfg.to_dict())
     model.to(device)
-    if cfg.channels_last:
-        model.to(memory_format=torch.channels_last)
+    model.to(memory_format=torch.channels_last if cfg.channels_last else torch.contiguous_format)
 
     feat = model_cfg.feature
     cache = ImageCache(feat.image_height, cfg.image_cache or None)

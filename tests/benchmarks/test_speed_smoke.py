@@ -40,7 +40,7 @@ def test_smoke_run_writes_json_with_expected_keys(tmp_path):
     assert [r["batch_size"] for r in res["training"]["rows"]] == list(plan.train_batches)
     assert all(r["groups_per_s"] > 0 for r in res["training"]["rows"])
     assert res["peak"]["fp32_gflops"] > 0 and res["peak"]["bf16_gflops"] > 0
-    for k in ("inference_fp32", "inference_bf16_channels_last", "train_step"):
+    for k in ("inference_fp32", "inference_bf16_nchw_trunk", "train_step"):
         assert 0 < res["flops"][k]["utilisation"], k
     assert res["flops"]["inference_gflop"] > 0
     got = {(r["mode"], r["n"]) for r in res["scaling"]["rows"]}

@@ -1,3 +1,4 @@
+import copy
 import math
 
 import pytest
@@ -85,14 +86,26 @@ def test_sinusoidal_encoding_values():
     assert pe[3, 3] == pytest.approx(math.cos(3.0 / 10000 ** (2 / 6)), rel=1e-5)
 
 
+def test_channels_last_by_default_and_equal_to_nchw():
+    m = _small().eval()
+    convs = [mod.weight for mod in m.modules() if isinstance(mod, torch.nn.Conv2d)]
+    assert convs and all(w.is_contiguous(memory_format=torch.channels_last) for w in convs)
+    img = _images(2, 64)
+    with torch.no_grad():
+        out = m(img)
+        nchw = copy.deepcopy(m).to(memory_format=torch.contiguous_format)
+        assert not nchw.trunk.conv1.weight.is_contiguous(memory_format=torch.channels_last)
+        ref = nchw(img)
+    torch.testing.assert_close(out, ref, rtol=1e-4, atol=1e-5)
+
+
 def test_channels_last_and_bf16_autocast():
     m = _small()
     img = _images(2, 64)
     with torch.no_grad():
         ref = m(img)
-        m_cl = m.to(memory_format=torch.channels_last)
         with torch.autocast("cpu", dtype=torch.bfloat16):
-            out = m_cl(img)
+            out = m(img)
     assert out.shape == ref.shape and torch.isfinite(out).all()
     err = (out.float() - ref).norm() / ref.norm()
     assert err < 0.05, f"bf16 relative error {err:.3f}"
