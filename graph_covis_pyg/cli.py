@@ -5,6 +5,7 @@
     graph-covis export RUN/best.pt --out benchmarks/checkpoints/covispose_cpu.pt --data DIR
     graph-covis predict a.jpg b.jpg c.jpg [--checkpoint CKPT] [--method graphcovis|greedy|pgo]
                         [--json out.json] [--plot out.png] [--camera-height M] [--device cpu|cuda]
+                        [--knn K]
 
 Bad input gives one line on stderr and exit code 2.
 """

@@ -139,6 +139,7 @@ def predict_files(
     checkpoint: str | os.PathLike | None = None,
     method: str = "graphcovis",
     device: str = "cpu",
+    knn: int | None = None,
 ) -> tuple["GroupPrediction", Path]:
     """Poses of a group of panorama files.
 
@@ -148,6 +149,12 @@ def predict_files(
             checkpoint for ``method``, :func:`shipped_checkpoint`).
         method: ``"graphcovis"``, ``"greedy"`` or ``"pgo"`` (default: ``"graphcovis"``).
         device: ``"cpu"`` or ``"cuda"`` (default: ``"cpu"``).
+        knn: ``graphcovis`` only: messages between each panorama's ``knn`` most co-visible
+            partners (:func:`~graph_covis_pyg.sparse.predict_group_sparse`, exact first-pass
+            scores), so that the node passes cost ``N · knn`` instead of ``N²``. Groups larger
+            than the model's ``max_nodes`` then run with ``ranks="shared"`` (every non-origin
+            panorama gets the one trained "not the origin" embedding row). ``None``: the
+            complete graph, as the paper (default).
 
     Returns:
         ``(prediction, checkpoint path)``; ``prediction.poses [N, 3]`` = ``origin_T_i``
@@ -157,12 +164,18 @@ def predict_files(
         UsageError: with a one-line message naming the bad input (file, checkpoint, method, size).
     """
     paths = _check_inputs(images, method, device)
+    if knn is not None:
+        if method != "graphcovis":
+            raise UsageError(f"--knn applies to --method graphcovis only, not {method!r}")
+        if knn < 1:
+            raise UsageError(f"--knn {knn}: expected a positive number of partners per panorama")
     ckpt_path = _resolve_checkpoint(checkpoint, method)
     model = _load_model(ckpt_path, method, device)
     cfg = model.cfg
-    if method == "graphcovis" and len(paths) > cfg.max_nodes:
+    if method == "graphcovis" and knn is None and len(paths) > cfg.max_nodes:
         raise UsageError(f"{ckpt_path}: this Graph-CoVis model takes groups of at most {cfg.max_nodes} "
-                         f"panoramas (GraphCoVisConfig.max_nodes), got {len(paths)}")
+                         f"panoramas (GraphCoVisConfig.max_nodes), got {len(paths)}; "
+                         "--knn K runs larger groups on a k-nearest-neighbour edge set")
     try:
         imgs = np.stack([load_pano(p, cfg.feature.image_height) for p in paths])  # [N, 3, H, 2H] uint8
     except ZindFormatError as exc:  # truncated data only shows when decoding
@@ -173,7 +186,12 @@ def predict_files(
     from .inference import predict_baseline, predict_group
 
     batch = torch.from_numpy(imgs)
-    if method == "graphcovis":
+    if method == "graphcovis" and knn is not None:
+        from .sparse import predict_group_sparse
+
+        ranks = "exact" if len(paths) <= cfg.max_nodes else "shared"
+        pred = predict_group_sparse(model, batch, k=knn, first_pass="edges", ranks=ranks)
+    elif method == "graphcovis":
         pred = predict_group(model, batch)
     else:
         pred = predict_baseline(model, batch, method=method)
@@ -184,11 +202,12 @@ def prediction_to_dict(
     pred: "GroupPrediction", images: Sequence[str | os.PathLike], checkpoint: str | os.PathLike
 ) -> dict[str, Any]:
     """The JSON record of a prediction: ``{method, checkpoint, origin, origin_image,
-    poses: [{image, x_m, y_m, yaw_deg}], covis: [[...]]}`` (``covis`` is ``[N, N]`` in [0, 1])."""
+    poses: [{image, x_m, y_m, yaw_deg}], covis: [[...]]}`` (``covis`` is ``[N, N]`` in [0, 1]),
+    plus ``message_edges: [[source, target], ...]`` for a k-NN prediction (``--knn``)."""
     names = [str(p) for p in images]
     poses = [{"image": name, "x_m": float(x), "y_m": float(y), "yaw_deg": float(np.degrees(yaw))}
              for name, (x, y, yaw) in zip(names, np.asarray(pred.poses, dtype=np.float64))]
-    return {
+    record = {
         "method": pred.method,
         "checkpoint": str(Path(checkpoint).resolve()),
         "origin": int(pred.origin),
@@ -196,6 +215,10 @@ def prediction_to_dict(
         "poses": poses,
         "covis": np.asarray(pred.covis, dtype=np.float64).round(6).tolist(),
     }
+    edge_index = getattr(pred, "edge_index", None)
+    if edge_index is not None:
+        record["message_edges"] = np.asarray(edge_index).T.tolist()
+    return record
 
 
 def format_prediction(record: dict[str, Any]) -> str:
@@ -260,6 +283,9 @@ def add_predict_parser(sub: Any) -> None:
     p.add_argument("--camera-height", type=str, default=str(DEFAULT_CAMERA_HEIGHT),
                    help=f"assumed camera height in metres for the plotted boundary (default: {DEFAULT_CAMERA_HEIGHT})")
     p.add_argument("--device", default="cpu", metavar="{" + ",".join(DEVICES) + "}", help="(default: cpu)")
+    p.add_argument("--knn", type=str, default=None, metavar="K",
+                   help="graphcovis: messages between each panorama's K most co-visible partners only "
+                        "(cost N*K instead of N^2; allows groups above the model's max_nodes)")
     p.set_defaults(func=run_predict)
 
 
@@ -271,6 +297,15 @@ def _camera_height(text: str) -> float:
     if not (np.isfinite(h) and h > 0):
         raise UsageError(f"--camera-height {text!r}: expected a positive number of metres")
     return h
+
+
+def _knn(text: str | None) -> int | None:
+    if text is None:
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise UsageError(f"--knn {text!r}: expected a positive whole number of partners") from None
 
 
 def _check_output(path: str | None, what: str) -> Path | None:
@@ -306,7 +341,7 @@ def _run_predict(args: argparse.Namespace) -> int:
             check_figure_path(plot_path)
         except ValueError as exc:
             raise UsageError(f"--plot {exc}") from exc
-    pred, ckpt = predict_files(args.images, args.checkpoint, args.method, args.device)
+    pred, ckpt = predict_files(args.images, args.checkpoint, args.method, args.device, _knn(args.knn))
     record = prediction_to_dict(pred, args.images, ckpt)
     print(format_prediction(record))
     if json_path is not None:

@@ -99,6 +99,9 @@ BAD_EARLY = [
     (["p0.jpg", "p1.jpg", "--checkpoint", "graphcovis.pt", "--plot", "out.xyz"], "unsupported figure format"),
     (["p0.jpg", "p1.jpg", "--checkpoint", "graphcovis.pt", "--json", "no/such/dir/o.json"], "does not exist"),
     (["p0.jpg", "p1.jpg", "--camera-height", "-1", "--checkpoint", "graphcovis.pt"], "--camera-height"),
+    (["p0.jpg", "p1.jpg", "--knn", "0", "--checkpoint", "graphcovis.pt"], "--knn 0"),
+    (["p0.jpg", "p1.jpg", "--knn", "two", "--checkpoint", "graphcovis.pt"], "--knn 'two'"),
+    (["p0.jpg", "p1.jpg", "--knn", "2", "--method", "pgo", "--checkpoint", "covispose.pt"], "--method graphcovis only"),
 ]
 # These need torch (a checkpoint or a full decode): run in this process through cli.main, which
 # is the same code path without paying ~7 CPU-seconds of imports per case.
@@ -109,6 +112,32 @@ BAD_MODEL = [
     (["p0.jpg", "truncated.jpg", "--checkpoint", "graphcovis.pt"], "truncated.jpg"),
     (["p0.jpg", "p1.jpg", "p2.jpg", "p0.jpg", "p1.jpg", "p2.jpg", "--checkpoint", "graphcovis.pt"], "at most 5"),
 ]
+
+
+def test_knn_runs_groups_above_max_nodes_and_equals_complete_when_k_covers_all(work, monkeypatch, capsys):
+    from graph_covis_pyg.cli import main
+
+    monkeypatch.chdir(work)
+    six = ["p0.jpg", "p1.jpg", "p2.jpg", "p0.jpg", "p1.jpg", "p2.jpg"]  # the tiny model's max_nodes is 5
+    assert main(["predict", *six, "--checkpoint", "graphcovis.pt", "--knn", "2", "--json", "knn6.json"]) == 0
+    rec = json.loads((work / "knn6.json").read_text())
+    assert len(rec["poses"]) == 6
+    assert [rec["poses"][rec["origin"]][k] for k in ("x_m", "y_m", "yaw_deg")] == [0.0, 0.0, 0.0]
+    assert np.all(np.isfinite([[p["x_m"], p["y_m"], p["yaw_deg"]] for p in rec["poses"]]))
+    edges = {tuple(e) for e in rec["message_edges"]}
+    assert len(edges) < 6 * 5 and all(s != t for s, t in edges)
+    assert all((t, s) in edges for s, t in edges)  # symmetric
+    assert all(sum(1 for _, t in edges if t == i) >= 2 for i in range(6))  # k in-edges at least
+    # k >= N - 1: the k-NN edge set is the complete graph, so the poses are the paper's.
+    three = ["p0.jpg", "p1.jpg", "p2.jpg"]
+    assert main(["predict", *three, "--checkpoint", "graphcovis.pt", "--knn", "2", "--json", "knn3.json"]) == 0
+    assert main(["predict", *three, "--checkpoint", "graphcovis.pt", "--json", "full3.json"]) == 0
+    capsys.readouterr()
+    knn3, full3 = (json.loads((work / f).read_text()) for f in ("knn3.json", "full3.json"))
+    assert knn3["origin"] == full3["origin"] and len(knn3["message_edges"]) == 6
+    got = np.array([[p["x_m"], p["y_m"], p["yaw_deg"]] for p in knn3["poses"]])
+    want = np.array([[p["x_m"], p["y_m"], p["yaw_deg"]] for p in full3["poses"]])
+    np.testing.assert_allclose(got, want, atol=1e-4)
 
 
 def test_cuda_requested_without_cuda(work, monkeypatch, capsys):
