@@ -166,19 +166,25 @@ def load_models(paths: dict[str, Path], preset: str, device: str) -> tuple[dict[
             raise BenchmarkError(f"{path}: cannot build the model it describes ({exc})") from exc
         models[kind] = model.to(device).eval()
         info[kind] = {"path": str(path), "sha256": sha256(path), "preset": trained,
-                      "model_config": ckpt["model_config"], "trained_on": _trained_on(path)}
+                      "model_config": ckpt["model_config"], "trained_on": _trained_on(path, ckpt)}
     heights = {k: info[k]["model_config"]["feature"]["image_height"] for k in models}
     if len(set(heights.values())) != 1:
         raise BenchmarkError(f"the checkpoints see different image heights {heights}; both must see the same images")
     return models, info
 
 
-def _trained_on(path: Path) -> dict[str, Any] | None:
-    """The ``data`` record of the metadata JSON beside an exported checkpoint (``None`` without one)."""
+def _trained_on(path: Path, ckpt: dict[str, Any]) -> dict[str, Any] | None:
+    """What a checkpoint was trained on: the ``data`` record of the metadata JSON beside an
+    exported checkpoint, else the checkpoint's own (every ``graph-covis train`` checkpoint has
+    one), else ``None``."""
     try:
-        return json.loads(path.with_suffix(".json").read_text()).get("data")
-    except (OSError, ValueError, AttributeError):
-        return None
+        meta = json.loads(path.with_suffix(".json").read_text())
+        if isinstance(meta, dict) and isinstance(meta.get("data"), dict):
+            return meta["data"]
+    except (OSError, ValueError):
+        pass
+    data = ckpt.get("data")
+    return data if isinstance(data, dict) else None
 
 
 def leakage_warning(trained_on: dict[str, Any] | None, seed: int, homes: int, version: str) -> str | None:

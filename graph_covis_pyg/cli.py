@@ -124,7 +124,8 @@ def _export_parser(sub) -> None:
     p.add_argument("--data", required=True, help="the data root the run was validated on")
     p.add_argument("--dtype", default="float16", choices=["float16", "bfloat16", "float32"])
     p.add_argument("--synthetic", metavar="SEED,HOMES,WIDTH",
-                   help="record that --data is `python -m datasets.synthetic --seed SEED --homes HOMES --width WIDTH`")
+                   help="record that the training data is `python -m datasets.synthetic --seed SEED --homes HOMES "
+                        "--width WIDTH` (default: the checkpoint's own record, else --data's manifest)")
 
 
 def _run_export(args) -> int:

@@ -25,10 +25,11 @@ def tiny_model_config(**changes: Any) -> dict[str, Any]:
 
 def save_tiny_checkpoints(
     folder: str | os.PathLike, *, seed: int = 0, suffix: str = "_cpu",
-    train_config: dict[str, Any] | None = None, **changes: Any,
+    train_config: dict[str, Any] | None = None, data: dict[str, Any] | None = None, **changes: Any,
 ) -> dict[str, Path]:
     """Randomly initialised tiny CoVisPose and Graph-CoVis checkpoints
-    ``folder/{covispose,graphcovis}{suffix}.pt``; returns ``{kind: path}``."""
+    ``folder/{covispose,graphcovis}{suffix}.pt`` (with ``train_config`` and ``data`` records
+    when given); returns ``{kind: path}``."""
     import torch
 
     from .models import CoVisPose, CoVisPoseConfig, GraphCoVis, GraphCoVisConfig
@@ -43,6 +44,8 @@ def save_tiny_checkpoints(
         payload = {"kind": kind, "model_config": cfg.to_dict(), "model": model_cls(cfg).state_dict()}
         if train_config is not None:
             payload["train_config"] = train_config
+        if data is not None:
+            payload["data"] = data
         out[kind] = folder / f"{kind}{suffix}.pt"
         save_checkpoint(out[kind], payload)
     return out

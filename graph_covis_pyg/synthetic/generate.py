@@ -15,7 +15,9 @@ Output folder::
 from __future__ import annotations
 
 import itertools
+import json
 import math
+import os
 import re
 import shutil
 from collections import Counter
@@ -212,6 +214,23 @@ def generate_dataset(
     write_json_atomic(out / MANIFEST_FILE, manifest)
     write_json_atomic(out / PARTITION_FILE, partition)  # last: marks completion
     return out
+
+
+def data_record(root: str | os.PathLike) -> dict[str, Any]:
+    """Where a model's training data came from, for checkpoints and their metadata:
+    ``{"root": absolute path}``, plus ``"synthetic": {seed, homes, width, generator_version}``
+    when ``root`` was written by :func:`generate_dataset` (read from its manifest), which is
+    enough to regenerate it and to tell whether a synthetic test split is held out from it."""
+    root = Path(root)
+    record: dict[str, Any] = {"root": str(root.resolve())}
+    try:
+        manifest = json.loads((root / MANIFEST_FILE).read_text())
+    except (OSError, ValueError):
+        return record
+    if isinstance(manifest, dict):
+        keys = ("seed", "homes", "width", "generator_version") + (("splits",) if "splits" in manifest else ())
+        record["synthetic"] = {k: manifest.get(k) for k in keys}
+    return record
 
 
 # ----------------------------------------------------------------------------

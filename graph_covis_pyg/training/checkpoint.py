@@ -7,7 +7,8 @@ with ``torch.load(weights_only=True)`` (no pickled code runs). Keys:
 ``model_config`` (``cfg.to_dict()``), ``train_config`` (:class:`TrainConfig` as a dict),
 ``model`` (state dict), and for resuming: ``optimizer``, ``scheduler``, ``epoch`` (epochs done),
 ``step``, ``rng`` (torch CPU RNG state), ``best`` (best validation score so far), ``history``
-(one dict of logged metrics per epoch), ``val`` (the validation metrics of this checkpoint).
+(one dict of logged metrics per epoch), ``val`` (the validation metrics of this checkpoint),
+``data`` (the training data, :func:`~graph_covis_pyg.synthetic.data_record`).
 """
 from __future__ import annotations
 

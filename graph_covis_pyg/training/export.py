@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 
+from ..synthetic import data_record
 from .checkpoint import load_checkpoint, save_checkpoint
 from .config import TrainConfig
 from .evaluate import evaluate
@@ -42,8 +43,10 @@ def export_checkpoint(
         dst: the shipped file, e.g. ``benchmarks/checkpoints/covispose_cpu.pt``.
         data_root: the data the run was validated on (its val split is re-evaluated).
         dtype: storage precision of the floating-point weights.
-        data: how to regenerate ``data_root`` (e.g. the synthetic generator's seed, homes,
-            width and version), recorded in the metadata.
+        data: how to regenerate the training data (e.g. the synthetic generator's seed, homes,
+            width and version), recorded in the metadata and the exported file (default: the
+            checkpoint's own ``data`` record, else :func:`~graph_covis_pyg.synthetic.data_record`
+            of ``data_root``).
 
     Returns:
         The metadata dict.
@@ -57,8 +60,9 @@ def export_checkpoint(
     model.load_state_dict(weights)  # cast back to float32, exactly as loading the shipped file does
     cfg = TrainConfig.from_dict(ckpt["train_config"])
     val = evaluate(model, validation_dataset(cfg, data_root), batch_size=cfg.batch_size)
+    data = data or ckpt.get("data") or data_record(data_root)
     payload = {"kind": ckpt["kind"], "model_config": ckpt["model_config"], "train_config": ckpt["train_config"],
-               "model": weights, "val": val, "epoch": ckpt["epoch"], "step": ckpt["step"]}
+               "model": weights, "val": val, "epoch": ckpt["epoch"], "step": ckpt["step"], "data": data}
     save_checkpoint(dst, payload)
 
     run = src.parent
@@ -81,7 +85,7 @@ def export_checkpoint(
         "wall_hours": sum(h.get("epoch_s", 0.0) for h in history) / 3600 if history else None,
         "runs": runs,  # every (re)start: argv, commit, time, threads
         "export_commit": _git_commit(),
-        "data": data or {"root": str(Path(data_root).resolve())},
+        "data": data,
         "val_metrics": val,
         "val_metrics_source_fp32": ckpt.get("val"),
         "history": history,

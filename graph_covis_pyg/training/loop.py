@@ -39,6 +39,7 @@ from ..data.splits import load_split_spaces
 from ..losses import covispose_loss, graph_covis_loss
 from ..models.covispose import CoVisPose
 from ..models.graphcovis import GraphCoVis
+from ..synthetic import data_record
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from .config import TrainConfig
 from .evaluate import BatchModel, evaluate
@@ -191,6 +192,7 @@ def train(
         group_sizes=sizes, mode="train", epoch_size=cfg.epoch_size, min_pair_score=pair_min, seed=cfg.seed,
     )
     val_ds = validation_dataset(cfg, data_root, cache)
+    trained_on = data_record(data_root)  # in every checkpoint: what it was trained on (held-out checks)
 
     net: nn.Module = BatchModel(model)
     if ddp and feat.norm == "batch":
@@ -297,7 +299,7 @@ def train(
             "kind": cfg.kind, "model_config": model_cfg.to_dict(), "train_config": cfg.to_dict(),
             "model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
             "epoch": epoch + 1, "step": step, "rng": torch.get_rng_state(), "best": best,
-            "history": history, "val": val,
+            "history": history, "val": val, "data": trained_on,
         }
         save_checkpoint(last, payload)
         if is_best:

@@ -217,3 +217,16 @@ def test_smoke_warns_when_checkpoints_were_trained_on_this_seeds_other_partition
     assert capsys.readouterr().out.count("may contain its training homes") == 2
     warnings = json.loads((tmp_path / "o" / "results.json").read_text())["config"]["warnings"]
     assert len(warnings) == 2 and warnings[0].startswith("covispose:")
+
+
+def test_leakage_warning_from_a_training_checkpoint_without_metadata_json(tmp_path, capsys):
+    """Straight from `graph-covis train` (no export, no JSON): the checkpoint's own record counts."""
+    from graph_covis_pyg.synthetic import GENERATOR_VERSION
+    from graph_covis_pyg.testing import save_tiny_checkpoints
+
+    ckpt = tmp_path / "ckpt"
+    save_tiny_checkpoints(ckpt, data={"root": "/x", "synthetic": {
+        "seed": 0, "homes": 40, "width": 256, "generator_version": GENERATOR_VERSION}})
+    assert not list(ckpt.glob("*.json"))
+    assert zind.main(_args(ckpt, tmp_path / "o", tmp_path / "d", "--groups-per-size", "1")) == 0
+    assert capsys.readouterr().out.count("may contain its training homes") == 2

@@ -5,6 +5,7 @@ import json
 
 import pytest
 
+from graph_covis_pyg.synthetic import GENERATOR_VERSION, data_record
 from graph_covis_pyg.training import evaluate, load_checkpoint, load_model, train
 from graph_covis_pyg.training.config import TrainConfig
 from graph_covis_pyg.training.export import export_checkpoint
@@ -18,7 +19,13 @@ def test_export_reproduces_its_metadata(tiny_root, tiny_config, tmp_path):
     on_disk = json.loads(shipped.with_suffix(".json").read_text())
     assert on_disk["sha256"] == meta["sha256"] and on_disk["steps"] == load_checkpoint(best)["step"]
     assert on_disk["runs"] and on_disk["runs"][0]["argv"]
+    # What it was trained on travels from the training checkpoint (the data root's manifest)
+    # to the exported file and its metadata, without --synthetic.
+    syn = {"seed": 0, "homes": 10, "width": 64, "generator_version": GENERATOR_VERSION}
+    assert load_checkpoint(best)["data"] == {"root": str(tiny_root.resolve()), "synthetic": syn}
+    assert on_disk["data"]["synthetic"] == syn
     ckpt = load_checkpoint(shipped, kind="covispose")
+    assert ckpt["data"] == on_disk["data"]
     assert "optimizer" not in ckpt
     assert all(v.dtype.itemsize == 2 for v in ckpt["model"].values() if v.is_floating_point())
     assert shipped.stat().st_size < 0.6 * best.stat().st_size
@@ -28,3 +35,11 @@ def test_export_reproduces_its_metadata(tiny_root, tiny_config, tmp_path):
     val = evaluate(model, validation_dataset(cfg, tiny_root), batch_size=cfg.batch_size)
     for k, v in on_disk["val_metrics"].items():
         assert val[k] == pytest.approx(v, abs=1e-4), k
+
+
+def test_data_record_reads_the_synthetic_manifest(tiny_root, tmp_path):
+    rec = data_record(tiny_root)
+    assert rec["synthetic"] == {"seed": 0, "homes": 10, "width": 64, "generator_version": GENERATOR_VERSION}
+    assert data_record(tmp_path) == {"root": str(tmp_path.resolve())}  # not synthetic: the root only
+    (tmp_path / "synthetic_manifest.json").write_text("{broken")
+    assert data_record(tmp_path) == {"root": str(tmp_path.resolve())}
