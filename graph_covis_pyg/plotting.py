@@ -19,7 +19,7 @@ import numpy as np
 
 from .geometry.frames import azimuth_to_direction, column_azimuths, rot2, se2_apply
 
-__all__ = ["DEFAULT_CAMERA_HEIGHT", "boundary_to_floor_points", "plot_group_topdown", "new_figure",
+__all__ = ["DEFAULT_CAMERA_HEIGHT", "boundary_to_floor_points", "floor_outline", "plot_group_topdown", "new_figure",
            "check_figure_path", "save_figure"]
 
 # ZInD's median camera height is about 1.5 m; a model sees no scale of its own in the boundary
@@ -62,6 +62,42 @@ def boundary_to_floor_points(
     return se2_apply(np.asarray(world_T_pano, dtype=np.float64), local)
 
 
+def floor_outline(points: np.ndarray, camera_xy: np.ndarray, max_step_ratio: float = 4.0) -> np.ndarray:
+    """The closed outline through a panorama's floor points, broken where the boundary jumps.
+
+    Neighbouring columns ``Δθ = 2π / W`` apart on one wall at range ``r`` land about
+    ``r · Δθ / cos α`` apart (``α``: the angle of incidence); a step longer than
+    ``max_step_ratio`` times ``r · Δθ`` (``α`` above ~76° for the default ``4``) is a jump
+    across an occlusion, from a near wall to a far one, and is not drawn.
+
+    Args:
+        points: ``[W, 2]`` floor points in column order (:func:`boundary_to_floor_points`,
+            ``NaN`` rows allowed).
+        camera_xy: ``[2]`` the camera's position in the same frame.
+        max_step_ratio: the longest drawn step, in units of ``r · Δθ`` (mean range of its two ends).
+
+    Returns:
+        ``[M, 2]`` vertices for ``ax.plot``: the points, back to the first (columns wrap
+        around), with a ``NaN`` row after every step that is not drawn.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    w = points.shape[0]
+    nxt = np.roll(points, -1, axis=0)
+    step = np.linalg.norm(nxt - points, axis=1)  # column u -> u + 1 (mod W)
+    r = np.linalg.norm(points - np.asarray(camera_xy, dtype=np.float64), axis=1)
+    mean_r = 0.5 * (r + np.roll(r, -1))
+    with np.errstate(invalid="ignore"):
+        jump = step > max_step_ratio * mean_r * (2 * np.pi / w)
+    verts = []
+    for u in range(w):
+        verts.append(points[u])
+        if jump[u]:
+            verts.append([np.nan, np.nan])
+    if not jump[-1]:
+        verts.append(points[0])
+    return np.asarray(verts)
+
+
 def plot_group_topdown(
     ax: Any,
     poses: np.ndarray,
@@ -79,7 +115,8 @@ def plot_group_topdown(
 
     Each panorama gets one colour: its camera (marker), its heading (arrow along the image's
     centre column, local +y rotated by yaw) and, when given, its predicted floor-wall boundary
-    projected to the floor (:func:`boundary_to_floor_points`). Axes are in metres with equal aspect.
+    projected to the floor (:func:`boundary_to_floor_points`) and joined where it is continuous
+    (:func:`floor_outline`). Axes are in metres with equal aspect.
 
     Args:
         ax: a Matplotlib ``Axes``.
@@ -125,7 +162,7 @@ def plot_group_topdown(
         c = colors[i]
         if boundary is not None:
             pts = boundary_to_floor_points(poses[i], boundary[i], camera_height)
-            loop = np.concatenate([pts, pts[:1]])  # columns wrap around: close the outline
+            loop = floor_outline(pts, poses[i, :2])
             ax.plot(loop[:, 0], loop[:, 1], color=c, linewidth=0.8, alpha=0.5, zorder=1)
             ax.scatter(pts[:, 0], pts[:, 1], s=boundary_size, color=c, alpha=0.8, linewidths=0, zorder=1)
         ax.scatter([poses[i, 0]], [poses[i, 1]], color=c, label=labels[i], **style)

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from graph_covis_pyg.plotting import boundary_to_floor_points, new_figure, plot_group_topdown, save_figure
+from graph_covis_pyg.plotting import (
+    boundary_to_floor_points, floor_outline, new_figure, plot_group_topdown, save_figure,
+)
 from graph_covis_pyg.predict_cli import CHECKPOINT_DIR_ENV, shipped_checkpoint
 
 
@@ -216,6 +218,31 @@ def test_boundary_to_floor_points_hand_computed():
     assert np.allclose(pts2[1] - [1.0, 2.0], 2 * (pts[1] - [1.0, 2.0]))
     with pytest.raises(ValueError, match="camera_height"):
         boundary_to_floor_points(np.zeros(3), b, camera_height=0.0)
+
+
+def test_floor_outline_closes_walls_and_breaks_across_occlusions():
+    w = 64
+    theta = 2 * np.pi * (np.arange(w) + 0.5) / w
+    ray = np.stack([np.cos(theta), np.sin(theta)], 1)
+    cam = np.array([1.0, -2.0])
+    # A 4 m x 4 m room around the camera: every step is on a wall (incidence <= 45 deg).
+    square = cam + ray * (2.0 / np.maximum(np.abs(ray[:, 0]), np.abs(ray[:, 1])))[:, None]
+    out = floor_outline(square, cam)
+    assert out.shape == (w + 1, 2) and not np.isnan(out).any()
+    np.testing.assert_array_equal(out[0], out[-1])  # closed
+    # Half the columns on a wall 2 m away, half on one 6 m away: two jumps, neither drawn.
+    r = np.where(np.arange(w) < w // 2, 2.0, 6.0)
+    out = floor_outline(cam + ray * r[:, None], cam)
+    gaps = np.flatnonzero(np.isnan(out[:, 0]))
+    assert len(gaps) == 2
+    np.testing.assert_array_equal(out[gaps[0] - 1], cam + ray[w // 2 - 1] * 2.0)  # last near point
+    np.testing.assert_array_equal(out[gaps[0] + 1], cam + ray[w // 2] * 6.0)  # first far point
+    assert gaps[1] == len(out) - 1  # the wrap-around step (far -> near) is the other jump
+    # NaN columns (no floor point) pass through as breaks, not as jumps.
+    holed = square.copy()
+    holed[10] = np.nan
+    out = floor_outline(holed, cam)
+    assert np.isnan(out[:, 0]).sum() == 1 and out.shape == (w + 1, 2)
 
 
 def test_plot_group_topdown_headings_legend_and_save(tmp_path):
