@@ -67,6 +67,7 @@ from graph_covis_pyg.models.graphcovis import GraphCoVis
 from graph_covis_pyg.nn.graph_covis_conv import GraphCoVisConv
 from graph_covis_pyg.sparse import predict_group_sparse
 from graph_covis_pyg.testing import tiny_model_config
+from graph_covis_pyg.training.loop import training_attention
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_OUT = HERE / "results" / "speed"
@@ -318,7 +319,7 @@ def _train_batch(cfg: GraphCoVisConfig, sizes: list[int], device: torch.device, 
 
 def _train_step_fn(model: GraphCoVis, opt: torch.optim.Optimizer, batch: Batch, device: torch.device):
     def step() -> None:
-        with torch.autocast(device.type, dtype=torch.bfloat16):
+        with torch.autocast(device.type, dtype=torch.bfloat16), training_attention(device):
             pred = model(batch)
         loss, _ = graph_covis_loss({k: v.float() for k, v in pred.items()}, batch, model.cfg.loss)
         opt.zero_grad(set_to_none=True)

@@ -105,6 +105,22 @@ def _param_groups(model: nn.Module, cfg: TrainConfig) -> list[dict[str, Any]]:
             {"params": [p for n, p in named if n in copied], "lr": cfg.lr * cfg.init_lr_scale}]
 
 
+def training_attention(device: torch.device):
+    """The attention kernels a training step uses on ``device``: a context manager.
+
+    On CPU, PyTorch's flash-attention kernel is fast forward but slow backward on these short
+    sequences (32-96 tokens): profiling a Graph-CoVis step (``cpu`` preset, bf16, 8 groups)
+    put 37% of its time in ``_scaled_dot_product_flash_attention_for_cpu_backward``. The plain
+    math kernel (``softmax(Q Kᵀ / √d) V`` as matmuls) made the whole step 1.47x faster at 2
+    threads (0.835 -> 0.568 s). Elsewhere (CUDA) PyTorch's own choice stands.
+    """
+    from contextlib import nullcontext
+
+    from torch.nn.attention import SDPBackend, sdpa_kernel
+
+    return sdpa_kernel([SDPBackend.MATH]) if device.type == "cpu" else nullcontext()
+
+
 def _lr_lambda(cfg: TrainConfig, total_steps: int):
     def f(step: int) -> float:
         if step < cfg.warmup_steps:
@@ -265,7 +281,7 @@ def train(
             data = data.to(device)
             if cfg.channels_last:
                 data.img = data.img.contiguous(memory_format=torch.channels_last)
-            with autocast:
+            with autocast, training_attention(device):
                 pred = net(data)
             loss, parts = loss_fn({k: v.float() for k, v in pred.items()}, data, model_cfg.loss)
             opt.zero_grad(set_to_none=True)

@@ -92,3 +92,37 @@ def test_init_lr_scale_slows_only_the_copied_parameters(tiny_root, tiny_config, 
     assert len(loop_mod._param_groups(model, tiny_config("graphcovis", init_from=str(best)))) == 1
     with pytest.raises(ValueError, match="init_lr_scale"):
         tiny_config("graphcovis", init_lr_scale=0)
+
+
+def test_training_attention_uses_the_math_kernel_on_cpu_with_the_same_gradients():
+    from torch.profiler import ProfilerActivity, profile
+    from torch_geometric.data import Batch
+
+    from graph_covis_pyg.losses import graph_covis_loss
+    from graph_covis_pyg.models import GraphCoVis, GraphCoVisConfig
+    from graph_covis_pyg.testing import TINY_MODEL, random_group
+
+    torch.manual_seed(0)
+    model = GraphCoVis(GraphCoVisConfig.from_dict(TINY_MODEL)).train()
+    for m in model.modules():  # dropout off: both runs must see the same function
+        if isinstance(m, torch.nn.Dropout):
+            m.p = 0.0
+    batch = Batch.from_data_list([random_group(n, seed=n, image_height=32, width=16) for n in (3, 4)])
+
+    def grads(ctx):
+        model.zero_grad(set_to_none=True)
+        with profile(activities=[ProfilerActivity.CPU]) as prof, ctx:
+            loss, _ = graph_covis_loss(model(batch), batch, model.cfg.loss)
+            loss.backward()
+        names = {e.key for e in prof.key_averages()}
+        return {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}, names
+
+    from contextlib import nullcontext
+
+    ref, ref_ops = grads(nullcontext())
+    got, ops = grads(loop_mod.training_attention(torch.device("cpu")))
+    assert any("flash_attention" in n for n in ref_ops)  # the default kernel, as profiled
+    assert not any("flash_attention" in n for n in ops)
+    assert ref.keys() == got.keys()
+    for n in ref:
+        torch.testing.assert_close(got[n], ref[n], rtol=1e-3, atol=1e-5, msg=n)
