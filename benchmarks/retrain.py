@@ -15,7 +15,6 @@ closely, not bit for bit.
 """
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,17 +53,13 @@ RECIPE: tuple[Stage, ...] = (
 
 def training_data_ready(data: Path, train_data: tuple[int, int, int] = TRAIN_DATA) -> bool:
     """Whether ``data`` holds the complete synthetic dataset ``(seed, homes, width)`` of this generator."""
-    from graph_covis_pyg.synthetic import GENERATOR_VERSION
-    from graph_covis_pyg.synthetic.generate import MANIFEST_FILE, PARTITION_FILE
+    from graph_covis_pyg.synthetic import GENERATOR_VERSION, PARTITION_FILE, data_record
 
-    try:
-        manifest = json.loads((data / MANIFEST_FILE).read_text())
-    except (OSError, ValueError):
-        return False
+    syn = data_record(data).get("synthetic")
     seed, homes, width = train_data
     want = {"generator_version": GENERATOR_VERSION, "seed": seed, "homes": homes, "width": width}
-    return (data / PARTITION_FILE).is_file() and "splits" not in manifest and all(
-        manifest.get(k) == v for k, v in want.items())
+    return (data / PARTITION_FILE).is_file() and syn is not None and "splits" not in syn and all(
+        syn.get(k) == v for k, v in want.items())
 
 
 def finished(run: Path, epochs: int) -> bool:

@@ -88,14 +88,8 @@ def floor_outline(points: np.ndarray, camera_xy: np.ndarray, max_step_ratio: flo
     mean_r = 0.5 * (r + np.roll(r, -1))
     with np.errstate(invalid="ignore"):
         jump = step > max_step_ratio * mean_r * (2 * np.pi / w)
-    verts = []
-    for u in range(w):
-        verts.append(points[u])
-        if jump[u]:
-            verts.append([np.nan, np.nan])
-    if not jump[-1]:
-        verts.append(points[0])
-    return np.asarray(verts)
+    verts = np.insert(points, np.flatnonzero(jump) + 1, np.nan, axis=0)
+    return verts if jump[-1] else np.concatenate([verts, points[:1]])
 
 
 def plot_group_topdown(

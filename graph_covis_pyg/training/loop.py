@@ -22,12 +22,14 @@ import resource
 import sys
 import time
 import warnings
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any, Callable
 
 import torch
 import torch.distributed as dist
 from torch import nn
+from torch.nn.attention import SDPBackend, sdpa_kernel
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data.distributed import DistributedSampler
 from torch_geometric.loader import DataLoader
@@ -114,10 +116,6 @@ def training_attention(device: torch.device):
     math kernel (``softmax(Q Kᵀ / √d) V`` as matmuls) made the whole step 1.47x faster at 2
     threads (0.835 -> 0.568 s). Elsewhere (CUDA) PyTorch's own choice stands.
     """
-    from contextlib import nullcontext
-
-    from torch.nn.attention import SDPBackend, sdpa_kernel
-
     return sdpa_kernel([SDPBackend.MATH]) if device.type == "cpu" else nullcontext()
 
 
