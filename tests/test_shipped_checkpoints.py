@@ -10,9 +10,27 @@ CHECKPOINTS = Path(__file__).resolve().parents[1] / "benchmarks" / "checkpoints"
 SHIPPED = sorted(p for p in CHECKPOINTS.glob("*.pt") if p.with_suffix(".json").is_file())
 
 
+@pytest.fixture(scope="module")
+def val_split(tmp_path_factory):
+    """``(seed, homes, width) -> root`` of the regenerated val split, rendered once per dataset
+    (both checkpoints were trained on the same data)."""
+    from graph_covis_pyg.synthetic import generate_dataset
+
+    roots: dict[tuple[int, int, int], Path] = {}
+
+    def get(seed: int, homes: int, width: int) -> Path:
+        if (seed, homes, width) not in roots:
+            out = tmp_path_factory.mktemp(f"val-s{seed}-h{homes}-w{width}")
+            roots[seed, homes, width] = generate_dataset(out, homes=homes, seed=seed, width=width,
+                                                         progress=False, splits=("val",))
+        return roots[seed, homes, width]
+
+    return get
+
+
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])
-def test_shipped_checkpoint_reproduces_its_metadata(path, tmp_path):
-    from graph_covis_pyg.synthetic import GENERATOR_VERSION, generate_dataset
+def test_shipped_checkpoint_reproduces_its_metadata(path, val_split):
+    from graph_covis_pyg.synthetic import GENERATOR_VERSION
     from graph_covis_pyg.training import evaluate, load_checkpoint, load_model
     from graph_covis_pyg.training.config import TrainConfig
     from graph_covis_pyg.training.loop import validation_dataset
@@ -21,8 +39,7 @@ def test_shipped_checkpoint_reproduces_its_metadata(path, tmp_path):
     assert path.stat().st_size <= 15 * 2**20, f"{path.name} is over 15 MB"
     syn = meta["data"]["synthetic"]
     assert syn["generator_version"] == GENERATOR_VERSION, "the generator changed since the export"
-    root = generate_dataset(tmp_path / "val", homes=syn["homes"], seed=syn["seed"], width=syn["width"],
-                            progress=False, splits=("val",))
+    root = val_split(syn["seed"], syn["homes"], syn["width"])
     ckpt = load_checkpoint(path)
     cfg = TrainConfig.from_dict(ckpt["train_config"])
     val = evaluate(load_model(path), validation_dataset(cfg, root), batch_size=cfg.batch_size)
