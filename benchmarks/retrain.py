@@ -8,7 +8,7 @@ checks that the recipe's training configs equal the ones recorded in the shipped
 
 Every stage resumes: a run folder whose ``last.pt`` has all the stage's epochs is kept, one
 with an earlier ``last.pt`` continues with ``--resume``, so an interrupted ``--retrain`` picks up where it
-stopped. On the 2-core development machine the two stages took 2.8 and 1.3 CPU-hours (2.5 wall-hours at 2 threads);
+stopped. On the 2-core development machine the two stages took 2.6 and 1.5 CPU-hours (2.3 wall-hours at 2 threads);
 the same seeds give the same data and draws, but a different thread count or CPU gives
 slightly different floating-point results, so retrained metrics match the shipped ones
 closely, not bit for bit.
@@ -20,9 +20,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence
 
-#: ``(seed, homes, width)`` of the training data: ``python -m datasets.synthetic --seed 0
-#: --homes 600 --width 256``. Its test split is what ``python -m benchmarks.zind`` evaluates.
-TRAIN_DATA = (0, 600, 256)
+#: ``(seed, homes, width)`` of the training data: ``python -m datasets.synthetic --seed 1
+#: --homes 2400 --width 256``. ``python -m benchmarks.zind`` evaluates the test split of seed 0
+#: (600 homes), another seed and so other homes, none of which the models saw.
+TRAIN_DATA = (1, 2400, 256)
 
 
 @dataclass(frozen=True)
@@ -44,7 +45,7 @@ class Stage:
 #: The shipped ``cpu`` checkpoints' recipe. The ``--set`` flags repeat today's ``cpu`` preset
 #: values because the CoVisPose run was started with them (its recorded config holds them).
 RECIPE: tuple[Stage, ...] = (
-    Stage("covispose", ("--epochs", "120", "--batch-size", "16",
+    Stage("covispose", ("--epochs", "90", "--batch-size", "16",
                         "--set", "feature.image_height=64", "--set", "feature.num_columns=32",
                         "--set", "loss.beta_t=0.2", "--set", "loss.beta_match=1")),
     Stage("graphcovis", ("--init-from", "{runs}/covispose/best.pt", "--init-lr-scale", "0.1", "--epochs", "14")),
@@ -108,7 +109,8 @@ def retrain(
         log(f"training data: reusing {data}")
     else:
         log(f"training data: {homes} synthetic homes, seed {seed}, width {width} -> {data}")
-        generate_dataset(data, homes=homes, seed=seed, width=width, overwrite=True)
+        # the homes do not depend on the worker count, so use every core
+        generate_dataset(data, homes=homes, seed=seed, width=width, workers=os.cpu_count() or 1, overwrite=True)
     runs.mkdir(parents=True, exist_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     exported: dict[str, Path] = {}

@@ -8,9 +8,9 @@ What it does:
 
 1. **Data.** By default the *test split* of the synthetic dataset ``(seed, homes, width)``
    (:mod:`graph_covis_pyg.synthetic`; home ``i`` and the partition are pure functions of the
-   seed, so these are exactly the held-out homes of ``python -m datasets.synthetic --seed S
-   --homes N --width W``, the data the shipped checkpoints are trained on; only the test homes
-   are rendered). They are cached in ``benchmarks/data/<generator version>-s<seed>-h<homes>-w<width>-test``
+   seed, so these are exactly the test homes of ``python -m datasets.synthetic --seed S
+   --homes N --width W``; only they are rendered). The default, seed 0, is not the seed the
+   shipped checkpoints are trained on, so none of its homes were seen in training. They are cached in ``benchmarks/data/<generator version>-s<seed>-h<homes>-w<width>-test``
    and reused while ``benchmark_manifest.json`` there matches. With ``--zind-root``: ZInD's
    official test split when the partition file lists test tours that are on disk, else every
    space with at least 3 panoramas of the tours found (e.g. the public sample tour).
@@ -56,9 +56,10 @@ DEFAULT_CHECKPOINT_DIR = HERE / "checkpoints"
 DEFAULT_DATA_DIR = HERE / "data"
 DEFAULT_OUT = HERE / "results"
 DEFAULT_RETRAIN_DIR = HERE / "retrain"
-#: Defaults of the synthetic benchmark: the dataset the shipped ``cpu`` checkpoints train on
-#: (``python -m datasets.synthetic --seed 0 --homes 600 --width 256``), so its test split is
-#: held out from their training. Change both together.
+#: Defaults of the synthetic benchmark: the test split of ``python -m datasets.synthetic --seed 0
+#: --homes 600 --width 256``. The shipped ``cpu`` checkpoints train on seed 1
+#: (``benchmarks.retrain.TRAIN_DATA``): another seed draws other homes, so every test home is
+#: held out (:func:`leakage_warning` says when a seed's partition is not).
 DEFAULT_SEED = 0
 DEFAULT_HOMES = 600
 #: Panorama width the training data is rendered at; the models' image cache resizes it to their
@@ -565,7 +566,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: benchmarks/results)")
     p.add_argument("--retrain", action="store_true",
                    help="first reproduce the shipped cpu checkpoints from scratch (benchmarks/retrain.py: "
-                        "training data, both `graph-covis train` stages, export; about 4.2 CPU-hours, resumable) "
+                        "training data, both `graph-covis train` stages, export; about 4.1 CPU-hours, resumable) "
                         "and evaluate those; with --smoke, tiny models in about a minute")
     p.add_argument("--retrain-dir", type=Path, default=DEFAULT_RETRAIN_DIR,
                    help="--retrain: training data, run folders and the exported checkpoints/ (default: benchmarks/retrain)")

@@ -72,3 +72,12 @@ def test_training_data_ready_checks_the_manifest(tmp_path):
     assert not rt.training_data_ready(root, (6, 3, 64))
     assert not rt.training_data_ready(root, (5, 3, 128))
     assert not rt.training_data_ready(tmp_path / "missing", (5, 3, 64))
+
+
+def test_default_benchmark_homes_are_held_out_from_the_recipes_training_data():
+    from graph_covis_pyg.synthetic import GENERATOR_VERSION
+
+    seed, homes, width = rt.TRAIN_DATA
+    trained_on = {"synthetic": {"seed": seed, "homes": homes, "width": width, "generator_version": GENERATOR_VERSION}}
+    assert zind.leakage_warning(trained_on, zind.DEFAULT_SEED, zind.DEFAULT_HOMES, GENERATOR_VERSION) is None
+    assert width == zind.DEFAULT_WIDTH, "test homes must be rendered at the training width"

@@ -198,7 +198,7 @@ def test_real_sample_tour(tiny_checkpoints, tmp_path, capsys):
 
 def test_leakage_warning_only_for_the_same_seed_with_another_partition():
     syn = {"synthetic": {"seed": 0, "homes": 600, "width": 256, "generator_version": "v"}}
-    assert zind.leakage_warning(syn, 0, 600, "v") is None  # the shipped case: held out
+    assert zind.leakage_warning(syn, 0, 600, "v") is None  # the same partition: held out
     assert "600 homes" in zind.leakage_warning(syn, 0, 300, "v")
     assert zind.leakage_warning(syn, 1, 300, "v") is None  # other seed: other homes
     assert zind.leakage_warning(syn, 0, 300, "w") is None  # other generator: other homes
