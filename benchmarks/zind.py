@@ -10,10 +10,11 @@ What it does:
    (:mod:`graph_covis_pyg.synthetic`; home ``i`` and the partition are pure functions of the
    seed, so these are exactly the test homes of ``python -m datasets.synthetic --seed S
    --homes N --width W``; only they are rendered). The default, seed 0, is not the seed the
-   shipped checkpoints are trained on, so none of its homes were seen in training. They are cached in ``benchmarks/data/<generator version>-s<seed>-h<homes>-w<width>-test``
-   and reused while ``benchmark_manifest.json`` there matches. With ``--zind-root``: ZInD's
-   official test split when the partition file lists test tours that are on disk, else every
-   space with at least 3 panoramas of the tours found (e.g. the public sample tour).
+   shipped checkpoints are trained on, so none of its homes were seen in training. They are
+   cached in ``benchmarks/data/<generator version>-s<seed>-h<homes>-w<width>-test`` and
+   reused while ``benchmark_manifest.json`` there matches. With ``--zind-root``: ZInD's official
+   test split when the partition file lists test tours that are on disk, else every space with
+   at least 3 panoramas of the tours found (e.g. the public sample tour).
 2. **Groups.** A fixed seeded list of up to ``--groups-per-size`` distinct groups of 3, 4 and 5
    panoramas per size (:class:`~graph_covis_pyg.data.groups.GroupDataset` in eval mode).
 3. **Methods**, on the same groups: Graph-CoVis with origin selection
