@@ -18,8 +18,9 @@ What it does:
 2. **Groups.** A fixed seeded list of up to ``--groups-per-size`` distinct groups of 3, 4 and 5
    panoramas per size (:class:`~graph_covis_pyg.data.groups.GroupDataset` in eval mode).
 3. **Methods**, on the same groups: Graph-CoVis with origin selection
-   (:func:`~graph_covis_pyg.inference.predict_group`), CoVisPose + Greedy and CoVisPose + PGO
-   (one :func:`~graph_covis_pyg.inference.covispose_pairs` call per group serves both).
+   (:func:`~graph_covis_pyg.inference.predict_group`; ``--origins average`` averages the ``N``
+   origin hypotheses instead, an extension not in the paper), CoVisPose + Greedy and CoVisPose +
+   PGO (one :func:`~graph_covis_pyg.inference.covispose_pairs` call per group serves both).
 4. **Metrics**: per-panorama ATE (m) / ARE (°) after SE(2) alignment onto the ground-truth
    world poses (:func:`graph_covis_pyg.metrics.pose_errors`), tabulated by group size, by
    fully / partially connected and by connectivity % (:mod:`benchmarks.tables`).
@@ -343,8 +344,13 @@ class GroupResult:
     errors: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)  # method -> (ate, are)
 
 
-def evaluate(dataset: Any, models: dict[str, Any], progress: bool = True) -> tuple[list[dict], list[GroupResult]]:
+def evaluate(
+    dataset: Any, models: dict[str, Any], progress: bool = True, origins: str = "select",
+) -> tuple[list[dict], list[GroupResult]]:
     r"""Run the three methods on every group of an eval-mode ``GroupDataset``.
+
+    ``origins`` is :func:`~graph_covis_pyg.inference.predict_group`'s (``"select"``: the paper's
+    origin selection; ``"average"``: the average of the ``N`` origin hypotheses).
 
     Returns:
         ``(records, results)``: :func:`benchmarks.tables.make_record` dicts (method-major per
@@ -373,7 +379,7 @@ def evaluate(dataset: Any, models: dict[str, Any], progress: bool = True) -> tup
             k, data.space_id, list(data.pano_id), scores, truth, data.boundary.numpy(),
             float(np.mean([space.panos[p].camera_height for p in spec.panos])),
         )
-        res.predictions["graphcovis"] = predict_group(models["graphcovis"], data.img)
+        res.predictions["graphcovis"] = predict_group(models["graphcovis"], data.img, origins=origins)
         pairs = covispose_pairs(models["covispose"], data.img)
         for m in ("greedy", "pgo"):
             res.predictions[m] = predict_baseline(models["covispose"], data.img, m, pairs=pairs)
@@ -530,6 +536,12 @@ def results_markdown(tables: dict[str, Any], config: dict[str, Any], figures: Se
         "Errors per panorama after least-squares SE(2) alignment onto the ground truth: ARE in degrees, "
         f"ATE in metres; connectivity from ground-truth co-visibility at {config['score_columns']} columns "
         "(a pair is connected when its score > 0.1).",
+    ]
+    if config.get("graphcovis_origins", "select") != "select":
+        lines[-1] += "  "
+        lines.append("Graph-CoVis poses: the average of the N origin hypotheses (`--origins average`), "
+                     "not the paper's origin selection.")
+    lines += [
         "", format_tables(tables, markdown=True), "",
     ]
     lines += [f"![{Path(f).stem}]({f})" for f in figures]
@@ -571,6 +583,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         "and evaluate those; with --smoke, tiny models in about a minute")
     p.add_argument("--retrain-dir", type=Path, default=DEFAULT_RETRAIN_DIR,
                    help="--retrain: training data, run folders and the exported checkpoints/ (default: benchmarks/retrain)")
+    p.add_argument("--origins", choices=("select", "average"), default="select",
+                   help="Graph-CoVis: keep the selected origin's hypothesis, as the paper (select, the default), "
+                        "or average all N origin hypotheses aligned onto it (average; not in the paper)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
     if args.groups_per_size is None:
@@ -641,7 +656,7 @@ def run(args: argparse.Namespace) -> int:
 
     config: dict[str, Any] = {"seed": args.seed, "groups_per_size": args.groups_per_size, "group_sizes": list(GROUP_SIZES),
                               "preset": args.preset, "device": device, "image_height": height, "columns": width_cols,
-                              "score_columns": SCORE_COLUMNS}
+                              "score_columns": SCORE_COLUMNS, "graphcovis_origins": args.origins}
     if args.zind_root is None:
         from graph_covis_pyg.synthetic import GENERATOR_VERSION
 
@@ -687,7 +702,10 @@ def run(args: argparse.Namespace) -> int:
                    "checkpoints": info, "git": git_commit(),
                    "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}})
 
-    records, results = evaluate(dataset, models, progress)
+    if args.origins != "select":
+        log(f"note: Graph-CoVis poses are the average of the N origin hypotheses (--origins {args.origins}), "
+            "not the paper's origin selection")
+    records, results = evaluate(dataset, models, progress, origins=args.origins)
     tables = build_tables(records, paper=args.zind_root is not None)
     print("\n" + format_tables(tables), flush=True)
 

@@ -16,12 +16,13 @@ from torch_geometric.data import Batch, Data
 
 from .baselines import PairPredictions, greedy_spanning_tree, pose_graph_optimization
 from .data.groups import complete_edge_index
-from .geometry.frames import vec4_to_pose
+from .geometry.alignment import align_se2
+from .geometry.frames import se2_compose, se2_inverse, vec4_to_pose
 from .models.covispose import CoVisPose
 from .models.graphcovis import GraphCoVis
 
 __all__ = ["GroupPrediction", "predict_group", "covispose_pairs", "predict_baseline", "pair_covis_matrix",
-           "origin_ranks", "select_origin"]
+           "origin_ranks", "select_origin", "average_hypotheses"]
 
 
 @dataclass
@@ -34,7 +35,7 @@ class GroupPrediction:
         covis: ``[N, N]`` predicted pair co-visibility in [0, 1] (symmetric, diagonal 1).
         boundary: ``[N, W]`` predicted floor-wall boundary elevation of each column (radians).
         hypotheses: Graph-CoVis only: ``[N, N, 3]``, row ``o`` = the poses predicted with
-            panorama ``o`` as origin (before selection).
+            panorama ``o`` as origin (before selection or averaging).
         method: ``"graphcovis"``, ``"greedy"`` or ``"pgo"``.
     """
 
@@ -99,7 +100,7 @@ def _hypothesis_batch(psi: Tensor, edge_index: Tensor) -> tuple[Tensor, Tensor, 
 @torch.inference_mode()
 def predict_group(
     model: GraphCoVis, images: Tensor | Sequence[np.ndarray], *, edge_index: Tensor | None = None,
-    hypotheses: str = "selected",
+    hypotheses: str = "selected", origins: str = "select",
 ) -> GroupPrediction:
     """Graph-CoVis poses of one group with origin selection (SPEC §4).
 
@@ -122,12 +123,26 @@ def predict_group(
             * ``"selected"``: edge stack and dense head once, the origin chosen from their
               co-visibility, then the node passes for that origin only (about the cost of one
               forward; the default); ``GroupPrediction.hypotheses`` is then ``None``.
+        origins: how the hypotheses become one answer:
+
+            * ``"select"``: the paper's rule, the selected origin's hypothesis (the default);
+            * ``"average"``: every hypothesis moved onto the selected one and averaged
+              (:func:`average_hypotheses`); not in the paper. It needs all ``N`` hypotheses,
+              so ``hypotheses="selected"`` runs as ``"shared"``. The poses stay in the
+              selected origin's frame.
 
     Returns:
         :class:`GroupPrediction` (``hypotheses`` filled unless ``hypotheses="selected"``).
     """
     if hypotheses not in ("all", "shared", "selected"):
         raise ValueError(f"hypotheses: expected 'all', 'shared' or 'selected', got {hypotheses!r}")
+    if origins not in ("select", "average"):
+        raise ValueError(f"origins: expected 'select' or 'average', got {origins!r}")
+    if origins == "average":
+        pred = predict_group(model, images, edge_index=edge_index,
+                             hypotheses="shared" if hypotheses == "selected" else hypotheses)
+        pred.poses = average_hypotheses(pred.hypotheses, pred.origin)
+        return pred
     model.eval()
     images = _as_images(images)
     n = _check_group(images)
@@ -165,6 +180,43 @@ def select_origin(covis: np.ndarray) -> int:
     n = covis.shape[0]
     off = covis + np.diag(np.full(n, -np.inf))
     return int(np.argmax(np.where(np.isfinite(off), off, 0.0).sum(1) / (n - 1)))
+
+
+def average_hypotheses(hypotheses: np.ndarray, origin: int, iterations: int = 1) -> np.ndarray:
+    """One set of poses from all ``N`` origin hypotheses (a test-time ensemble; not in the paper).
+
+    Every hypothesis ``[N, 3]`` is moved by the least-squares SE(2) alignment of its positions
+    onto the reference (at first the ``origin``'s hypothesis), then positions are averaged and
+    yaws circular-averaged, per panorama; ``iterations > 1`` repeats this with the average as
+    the reference. The result is re-expressed in ``origin``'s frame. Because the evaluation
+    aligns with the same kind of motion, it scores the average, not the frame it is written in.
+
+    Args:
+        hypotheses: ``[N, N, 3]``, row ``o`` = poses (x m, y m, yaw rad) with panorama ``o``
+            as origin.
+        origin: index of the reference hypothesis and of the output frame.
+        iterations: alignment-and-average rounds (>= 1).
+
+    Returns:
+        ``[N, 3]`` poses ``origin_T_i``; ``poses[origin] == 0``.
+    """
+    hyp = np.asarray(hypotheses, dtype=np.float64)
+    n = hyp.shape[0]
+    if hyp.shape != (n, n, 3) or not 0 <= origin < n or iterations < 1:
+        raise ValueError(f"expected hypotheses [N, N, 3], 0 <= origin < N and iterations >= 1, "
+                         f"got {hyp.shape}, origin {origin}, iterations {iterations}")
+    ref = hyp[origin]
+    for _ in range(iterations):
+        moved = np.empty_like(hyp)
+        for o in range(n):
+            rot, t = align_se2(hyp[o, :, :2], ref[:, :2])
+            moved[o, :, :2] = hyp[o, :, :2] @ rot.T + t
+            moved[o, :, 2] = hyp[o, :, 2] + np.arctan2(rot[1, 0], rot[0, 0])
+        ref = np.concatenate([moved[..., :2].mean(0),
+                              np.arctan2(np.sin(moved[..., 2]).mean(0), np.cos(moved[..., 2]).mean(0))[:, None]], -1)
+    poses = se2_compose(se2_inverse(ref[origin]), ref)
+    poses[origin] = 0.0
+    return poses
 
 
 def _predict_shared_edges(model: GraphCoVis, psi: Tensor, ei: Tensor, selected_only: bool) -> GroupPrediction:

@@ -140,6 +140,7 @@ def predict_files(
     method: str = "graphcovis",
     device: str = "cpu",
     knn: int | None = None,
+    origins: str = "select",
 ) -> tuple["GroupPrediction", Path]:
     """Poses of a group of panorama files.
 
@@ -155,6 +156,9 @@ def predict_files(
             than the model's ``max_nodes`` then run with ``ranks="shared"`` (every non-origin
             panorama gets the one trained "not the origin" embedding row). ``None``: the
             complete graph, as the paper (default).
+        origins: ``graphcovis`` on the complete graph only: ``"select"`` (the paper's origin
+            selection, the default) or ``"average"`` (the ``N`` origin hypotheses averaged,
+            :func:`~graph_covis_pyg.inference.average_hypotheses`).
 
     Returns:
         ``(prediction, checkpoint path)``; ``prediction.poses [N, 3]`` = ``origin_T_i``
@@ -164,6 +168,11 @@ def predict_files(
         UsageError: with a one-line message naming the bad input (file, checkpoint, method, size).
     """
     paths = _check_inputs(images, method, device)
+    if origins not in ("select", "average"):
+        raise UsageError(f"--origins {origins!r}: expected select or average")
+    if origins != "select" and (method != "graphcovis" or knn is not None):
+        raise UsageError(f"--origins {origins} applies to --method graphcovis on the complete graph only "
+                         "(not with --knn or the CoVisPose baselines)")
     if knn is not None:
         if method != "graphcovis":
             raise UsageError(f"--knn applies to --method graphcovis only, not {method!r}")
@@ -192,7 +201,7 @@ def predict_files(
         ranks = "exact" if len(paths) <= cfg.max_nodes else "shared"
         pred = predict_group_sparse(model, batch, k=knn, first_pass="edges", ranks=ranks)
     elif method == "graphcovis":
-        pred = predict_group(model, batch)
+        pred = predict_group(model, batch, origins=origins)
     else:
         pred = predict_baseline(model, batch, method=method)
     return pred, ckpt_path
@@ -286,6 +295,9 @@ def add_predict_parser(sub: Any) -> None:
     p.add_argument("--knn", type=str, default=None, metavar="K",
                    help="graphcovis: messages between each panorama's K most co-visible partners only "
                         "(cost N*K instead of N^2; allows groups above the model's max_nodes)")
+    p.add_argument("--origins", default="select", metavar="{select,average}",
+                   help="graphcovis: the selected origin's poses, as the paper (select, the default), or the "
+                        "average of all N origin hypotheses (average; not in the paper)")
     p.set_defaults(func=run_predict)
 
 
@@ -341,7 +353,7 @@ def _run_predict(args: argparse.Namespace) -> int:
             check_figure_path(plot_path)
         except ValueError as exc:
             raise UsageError(f"--plot {exc}") from exc
-    pred, ckpt = predict_files(args.images, args.checkpoint, args.method, args.device, _knn(args.knn))
+    pred, ckpt = predict_files(args.images, args.checkpoint, args.method, args.device, _knn(args.knn), args.origins)
     record = prediction_to_dict(pred, args.images, ckpt)
     print(format_prediction(record))
     if json_path is not None:

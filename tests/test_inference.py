@@ -7,8 +7,10 @@ import torch
 from torch_geometric.data import Data
 
 from graph_covis_pyg.data.groups import complete_edge_index
-from graph_covis_pyg.geometry.frames import se2_relative, vec4_to_pose
-from graph_covis_pyg.inference import covispose_pairs, pair_covis_matrix, predict_baseline, predict_group
+from graph_covis_pyg.geometry.frames import se2_compose, se2_inverse, se2_relative, vec4_to_pose, wrap_angle
+from graph_covis_pyg.inference import (average_hypotheses, covispose_pairs, pair_covis_matrix, predict_baseline,
+                                      predict_group)
+from graph_covis_pyg.metrics import pose_errors
 from graph_covis_pyg.testing import tiny_model_config
 from graph_covis_pyg.models import CoVisPose, CoVisPoseConfig, GraphCoVis, GraphCoVisConfig
 
@@ -67,6 +69,51 @@ def test_origin_rule_picks_highest_mean_covis(models, monkeypatch):
     assert pred.origin == 2
     assert np.allclose(pred.covis, pred.covis.T) and np.allclose(np.diag(pred.covis), 1)
     assert pred.covis[2, 3] == pytest.approx(0.95 * 0.5, rel=1e-4)
+
+
+def _hypotheses_of(world: np.ndarray, noise: float = 0.0, seed: int = 0) -> np.ndarray:
+    """``[N, N, 3]``: row ``o`` = ``world [N, 3]`` in panorama ``o``'s frame, plus noise."""
+    rng = np.random.default_rng(seed)
+    hyp = se2_compose(se2_inverse(world)[:, None], world[None])
+    hyp[..., :2] += noise * rng.standard_normal(hyp[..., :2].shape)
+    hyp[..., 2] = wrap_angle(hyp[..., 2] + noise * rng.standard_normal(hyp.shape[:2]))
+    return hyp
+
+
+def test_average_of_consistent_hypotheses_is_each_of_them():
+    world = np.array([[0.0, 0.0, 3.1], [2.0, 1.0, -3.1], [-1.0, 3.0, 1.0], [0.5, -2.0, -2.0]])
+    hyp = _hypotheses_of(world)
+    for origin in range(4):
+        avg = average_hypotheses(hyp, origin)
+        # Yaws near +-pi must average on the circle, not to 0.
+        assert np.allclose(avg, hyp[origin], atol=1e-9), origin
+        assert np.array_equal(avg[origin], np.zeros(3))
+
+
+def test_average_of_noisy_hypotheses_beats_the_typical_single_one():
+    rng = np.random.default_rng(1)
+    single, averaged = [], []
+    for trial in range(30):
+        world = np.column_stack([rng.uniform(-4, 4, (5, 2)), rng.uniform(-np.pi, np.pi, 5)])
+        hyp = _hypotheses_of(world, noise=0.1, seed=trial)
+        single.append(np.mean([np.concatenate(pose_errors(h, world)) for h in hyp]))
+        averaged.append(np.concatenate(pose_errors(average_hypotheses(hyp, 0), world)).mean())
+    assert np.mean(averaged) < 0.7 * np.mean(single)
+
+
+def test_predict_group_average_origins(models):
+    model, _ = models
+    imgs = images(4, seed=2)
+    sel = predict_group(model, imgs, hypotheses="shared")
+    avg = predict_group(model, imgs, origins="average")
+    assert avg.origin == sel.origin and np.allclose(avg.hypotheses, sel.hypotheses, atol=1e-6)
+    assert np.allclose(avg.poses, average_hypotheses(sel.hypotheses, sel.origin), atol=1e-6)
+    assert np.array_equal(avg.poses[avg.origin], np.zeros(3))
+    assert not np.allclose(avg.poses, sel.poses, atol=1e-4)  # an untrained model's hypotheses disagree
+    with pytest.raises(ValueError, match="origins"):
+        predict_group(model, imgs, origins="mean")
+    with pytest.raises(ValueError, match="iterations"):
+        average_hypotheses(sel.hypotheses, 0, iterations=0)
 
 
 def test_pair_covis_matrix_averages_both_directions():

@@ -104,6 +104,8 @@ BAD_EARLY = [
     (["p0.jpg", "p1.jpg", "--knn", "0", "--checkpoint", "graphcovis.pt"], "--knn 0"),
     (["p0.jpg", "p1.jpg", "--knn", "two", "--checkpoint", "graphcovis.pt"], "--knn 'two'"),
     (["p0.jpg", "p1.jpg", "--knn", "2", "--method", "pgo", "--checkpoint", "covispose.pt"], "--method graphcovis only"),
+    (["p0.jpg", "p1.jpg", "--origins", "mean", "--checkpoint", "graphcovis.pt"], "--origins 'mean'"),
+    (["p0.jpg", "p1.jpg", "--origins", "average", "--knn", "1", "--checkpoint", "graphcovis.pt"], "complete graph only"),
 ]
 # These need torch (a checkpoint or a full decode): run in this process through cli.main, which
 # is the same code path without paying ~7 CPU-seconds of imports per case.
@@ -140,6 +142,22 @@ def test_knn_runs_groups_above_max_nodes_and_equals_complete_when_k_covers_all(w
     got = np.array([[p["x_m"], p["y_m"], p["yaw_deg"]] for p in knn3["poses"]])
     want = np.array([[p["x_m"], p["y_m"], p["yaw_deg"]] for p in full3["poses"]])
     np.testing.assert_allclose(got, want, atol=1e-4)
+
+
+def test_origins_average_keeps_the_origin_and_moves_the_poses(work, monkeypatch, capsys):
+    from graph_covis_pyg.cli import main
+
+    monkeypatch.chdir(work)
+    three = ["p0.jpg", "p1.jpg", "p2.jpg"]
+    assert main(["predict", *three, "--checkpoint", "graphcovis.pt", "--json", "sel.json"]) == 0
+    assert main(["predict", *three, "--checkpoint", "graphcovis.pt", "--origins", "average", "--json", "avg.json"]) == 0
+    capsys.readouterr()
+    sel, avg = (json.loads((work / f).read_text()) for f in ("sel.json", "avg.json"))
+    assert avg["origin"] == sel["origin"]
+    assert [avg["poses"][avg["origin"]][k] for k in ("x_m", "y_m", "yaw_deg")] == [0.0, 0.0, 0.0]
+    got = np.array([[p["x_m"], p["y_m"], p["yaw_deg"]] for p in avg["poses"]])
+    want = np.array([[p["x_m"], p["y_m"], p["yaw_deg"]] for p in sel["poses"]])
+    assert np.all(np.isfinite(got)) and not np.allclose(got, want, atol=1e-3)
 
 
 def test_cuda_requested_without_cuda(work, monkeypatch, capsys):

@@ -150,6 +150,25 @@ def test_rerun_reuses_homes_new_seed_regenerates_failure_keeps_results(smoke, ti
     assert not list(failing.glob(".partial-*")) and not list(failing.rglob("*.tmp"))
 
 
+def test_origins_average_changes_only_graph_covis_and_says_so(smoke, tiny_checkpoints, tmp_path, capsys):
+    _, out, data = smoke
+    assert zind.main(_args(tiny_checkpoints, tmp_path / "avg", data, "--origins", "average")) == 0
+    assert "average of the N origin hypotheses" in capsys.readouterr().out
+    first = json.loads((out / "results.json").read_text())
+    avg = json.loads((tmp_path / "avg" / "results.json").read_text())
+    assert first["config"]["graphcovis_origins"] == "select" and avg["config"]["graphcovis_origins"] == "average"
+    assert "--origins average" in (tmp_path / "avg" / "results.md").read_text()
+    assert "--origins" not in (out / "results.md").read_text()
+    changed = 0
+    for a, b in zip(first["records"], avg["records"]):
+        assert (a["method"], a["group"], a["origin"]) == (b["method"], b["group"], b["origin"])
+        if a["method"] != "graphcovis":
+            assert a == b
+        else:
+            changed += not np.allclose(a["are_deg"], b["are_deg"], atol=1e-6)
+    assert changed > 0  # the tiny model's hypotheses disagree, so averaging moves its poses
+
+
 def test_user_errors_exit_2_with_one_line(tiny_checkpoints, tmp_path, capsys):
     empty = tmp_path / "none"
     empty.mkdir()
