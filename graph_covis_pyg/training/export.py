@@ -54,6 +54,8 @@ def export_checkpoint(
     src, dst = Path(src), Path(dst)
     if dtype not in STORAGE_DTYPES:
         raise ValueError(f"dtype: expected one of {sorted(STORAGE_DTYPES)}, got {dtype!r}")
+    # Before writing: dst is usually a tracked file, so afterwards the tree would always be dirty.
+    commit = _git_commit()
     ckpt = load_checkpoint(src)
     weights = {k: v.to(STORAGE_DTYPES[dtype]) if v.is_floating_point() else v for k, v in ckpt["model"].items()}
     model = build_model(ckpt["kind"], ckpt["model_config"])
@@ -84,7 +86,7 @@ def export_checkpoint(
         "cpu_hours": history[-1]["cpu_hours"] if history else None,
         "wall_hours": sum(h.get("epoch_s", 0.0) for h in history) / 3600 if history else None,
         "runs": runs,  # every (re)start: argv, commit, time, threads
-        "export_commit": _git_commit(),
+        "export_commit": commit,
         "data": data,
         "val_metrics": val,
         "val_metrics_source_fp32": ckpt.get("val"),
