@@ -8,7 +8,7 @@ checks that the recipe's training configs equal the ones recorded in the shipped
 
 Every stage resumes: a run folder whose ``last.pt`` has all the stage's epochs is kept, one
 with an earlier ``last.pt`` continues with ``--resume``, so an interrupted ``--retrain`` picks up where it
-stopped. On the 2-core development machine the two stages took 2.6 and 1.5 CPU-hours (2.3 wall-hours at 2 threads);
+stopped. On the 2-core development machine the two stages took 2.6 and 3.3 CPU-hours (3.3 wall-hours at 2 threads);
 the same seeds give the same data and draws, but a different thread count or CPU gives
 slightly different floating-point results, so retrained metrics match the shipped ones
 closely, not bit for bit.
@@ -48,7 +48,7 @@ RECIPE: tuple[Stage, ...] = (
     Stage("covispose", ("--epochs", "90", "--batch-size", "16",
                         "--set", "feature.image_height=64", "--set", "feature.num_columns=32",
                         "--set", "loss.beta_t=0.2", "--set", "loss.beta_match=1")),
-    Stage("graphcovis", ("--init-from", "{runs}/covispose/best.pt", "--init-lr-scale", "0.1", "--epochs", "14")),
+    Stage("graphcovis", ("--init-from", "{runs}/covispose/best.pt", "--init-lr-scale", "0.1", "--epochs", "30")),
 )
 
 
