@@ -52,7 +52,6 @@ def test_batched_hypotheses_equal_separate_runs(models, n):
 def test_origin_rule_picks_highest_mean_covis(models, monkeypatch):
     model, _ = models
     n = 4
-    ei = complete_edge_index(n)
     # Hand-made dense logits: node 2 sees everything, node 0 nothing.
     vis = torch.tensor([0.05, 0.5, 0.95, 0.5])
     orig = model.forward_features
