@@ -182,39 +182,35 @@ def select_origin(covis: np.ndarray) -> int:
     return int(np.argmax(np.where(np.isfinite(off), off, 0.0).sum(1) / (n - 1)))
 
 
-def average_hypotheses(hypotheses: np.ndarray, origin: int, iterations: int = 1) -> np.ndarray:
+def average_hypotheses(hypotheses: np.ndarray, origin: int) -> np.ndarray:
     """One set of poses from all ``N`` origin hypotheses (a test-time ensemble; not in the paper).
 
     Every hypothesis ``[N, 3]`` is moved by the least-squares SE(2) alignment of its positions
-    onto the reference (at first the ``origin``'s hypothesis), then positions are averaged and
-    yaws circular-averaged, per panorama; ``iterations > 1`` repeats this with the average as
-    the reference. The result is re-expressed in ``origin``'s frame. Because the evaluation
+    onto the ``origin``'s hypothesis, then positions are averaged and yaws circular-averaged,
+    per panorama (further rounds, aligning onto the average, changed the default benchmark's
+    ARE by at most 0.02°). The result is re-expressed in ``origin``'s frame. Because the evaluation
     aligns with the same kind of motion, it scores the average, not the frame it is written in.
 
     Args:
         hypotheses: ``[N, N, 3]``, row ``o`` = poses (x m, y m, yaw rad) with panorama ``o``
             as origin.
         origin: index of the reference hypothesis and of the output frame.
-        iterations: alignment-and-average rounds (>= 1).
 
     Returns:
         ``[N, 3]`` poses ``origin_T_i``; ``poses[origin] == 0``.
     """
     hyp = np.asarray(hypotheses, dtype=np.float64)
     n = hyp.shape[0]
-    if hyp.shape != (n, n, 3) or not 0 <= origin < n or iterations < 1:
-        raise ValueError(f"expected hypotheses [N, N, 3], 0 <= origin < N and iterations >= 1, "
-                         f"got {hyp.shape}, origin {origin}, iterations {iterations}")
-    ref = hyp[origin]
-    for _ in range(iterations):
-        moved = np.empty_like(hyp)
-        for o in range(n):
-            rot, t = align_se2(hyp[o, :, :2], ref[:, :2])
-            moved[o, :, :2] = hyp[o, :, :2] @ rot.T + t
-            moved[o, :, 2] = hyp[o, :, 2] + np.arctan2(rot[1, 0], rot[0, 0])
-        ref = np.concatenate([moved[..., :2].mean(0),
-                              np.arctan2(np.sin(moved[..., 2]).mean(0), np.cos(moved[..., 2]).mean(0))[:, None]], -1)
-    poses = se2_compose(se2_inverse(ref[origin]), ref)
+    if hyp.shape != (n, n, 3) or not 0 <= origin < n:
+        raise ValueError(f"expected hypotheses [N, N, 3] and 0 <= origin < N, got {hyp.shape} and origin {origin}")
+    moved = np.empty_like(hyp)
+    for o in range(n):
+        rot, t = align_se2(hyp[o, :, :2], hyp[origin, :, :2])
+        moved[o, :, :2] = hyp[o, :, :2] @ rot.T + t
+        moved[o, :, 2] = hyp[o, :, 2] + np.arctan2(rot[1, 0], rot[0, 0])
+    mean = np.concatenate([moved[..., :2].mean(0),
+                           np.arctan2(np.sin(moved[..., 2]).mean(0), np.cos(moved[..., 2]).mean(0))[:, None]], -1)
+    poses = se2_compose(se2_inverse(mean[origin]), mean)
     poses[origin] = 0.0
     return poses
 

@@ -111,8 +111,8 @@ def test_predict_group_average_origins(models):
     assert not np.allclose(avg.poses, sel.poses, atol=1e-4)  # an untrained model's hypotheses disagree
     with pytest.raises(ValueError, match="origins"):
         predict_group(model, imgs, origins="mean")
-    with pytest.raises(ValueError, match="iterations"):
-        average_hypotheses(sel.hypotheses, 0, iterations=0)
+    with pytest.raises(ValueError, match="origin"):
+        average_hypotheses(sel.hypotheses, 4)
 
 
 def test_pair_covis_matrix_averages_both_directions():
