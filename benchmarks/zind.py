@@ -399,18 +399,6 @@ def evaluate(
 # ----------------------------------------------------------------------------
 # Figures
 # ----------------------------------------------------------------------------
-def align_to_truth(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """``pred [N, 3]`` moved by the least-squares SE(2) alignment of its positions onto
-    ``truth [N, 3]``'s (the alignment the metrics use), yaw included (m, rad)."""
-    from graph_covis_pyg.geometry.alignment import align_se2
-    from graph_covis_pyg.geometry.frames import wrap_angle
-
-    rot, t = align_se2(pred[:, :2], truth[:, :2])
-    xy = pred[:, :2] @ rot.T + t
-    yaw = wrap_angle(pred[:, 2] + np.arctan2(rot[1, 0], rot[0, 0]))
-    return np.column_stack([xy, yaw])
-
-
 def plot_error_vs_connectivity(records: Sequence[dict], path: Path) -> Path:
     """Mean ARE (top) and ATE (bottom) against connectivity %, one column per group size and
     one line per method (the paper's supplementary Figure 1)."""
@@ -449,6 +437,7 @@ def plot_error_vs_connectivity(records: Sequence[dict], path: Path) -> Path:
 def plot_group(res: GroupResult, path: Path, title: str = "") -> Path:
     """Top-down view of one group: CoVisPose + Greedy, + PGO, Graph-CoVis (each aligned onto the
     truth) and the ground truth, with their floor-wall boundaries (the paper's Figure 4)."""
+    from graph_covis_pyg.geometry.alignment import align_poses
     from graph_covis_pyg.plotting import new_figure, plot_group_topdown, save_figure
 
     fig, axes = new_figure(len(METHODS) + 1, size=4.5)
@@ -456,7 +445,7 @@ def plot_group(res: GroupResult, path: Path, title: str = "") -> Path:
         pred = res.predictions[m]
         ate, are = res.errors[m]
         plot_group_topdown(
-            ax, align_to_truth(pred.poses, res.world_pose), pred.boundary, camera_height=res.camera_height,
+            ax, align_poses(pred.poses, res.world_pose), pred.boundary, camera_height=res.camera_height,
             origin=pred.origin, title=f"{METHOD_LABELS[m]}\nATE {ate.mean():.3f} m, ARE {are.mean():.2f}°",
         )
     plot_group_topdown(axes[-1], res.world_pose, res.boundary, camera_height=res.camera_height,
@@ -537,7 +526,7 @@ def results_markdown(tables: dict[str, Any], config: dict[str, Any], figures: Se
         f"ATE in metres; connectivity from ground-truth co-visibility at {config['score_columns']} columns "
         "(a pair is connected when its score > 0.1).",
     ]
-    if config.get("graphcovis_origins", "select") != "select":
+    if config["graphcovis_origins"] != "select":
         lines[-1] += "  "
         lines.append("Graph-CoVis poses: the average of the N origin hypotheses (`--origins average`), "
                      "not the paper's origin selection.")

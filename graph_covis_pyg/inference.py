@@ -16,7 +16,7 @@ from torch_geometric.data import Batch, Data
 
 from .baselines import PairPredictions, greedy_spanning_tree, pose_graph_optimization
 from .data.groups import complete_edge_index
-from .geometry.alignment import align_se2
+from .geometry.alignment import align_poses
 from .geometry.frames import se2_compose, se2_inverse, vec4_to_pose
 from .models.covispose import CoVisPose
 from .models.graphcovis import GraphCoVis
@@ -203,11 +203,7 @@ def average_hypotheses(hypotheses: np.ndarray, origin: int) -> np.ndarray:
     n = hyp.shape[0]
     if hyp.shape != (n, n, 3) or not 0 <= origin < n:
         raise ValueError(f"expected hypotheses [N, N, 3] and 0 <= origin < N, got {hyp.shape} and origin {origin}")
-    moved = np.empty_like(hyp)
-    for o in range(n):
-        rot, t = align_se2(hyp[o, :, :2], hyp[origin, :, :2])
-        moved[o, :, :2] = hyp[o, :, :2] @ rot.T + t
-        moved[o, :, 2] = hyp[o, :, 2] + np.arctan2(rot[1, 0], rot[0, 0])
+    moved = np.stack([align_poses(h, hyp[origin]) for h in hyp])
     mean = np.concatenate([moved[..., :2].mean(0),
                            np.arctan2(np.sin(moved[..., 2]).mean(0), np.cos(moved[..., 2]).mean(0))[:, None]], -1)
     poses = se2_compose(se2_inverse(mean[origin]), mean)

@@ -5,7 +5,7 @@ from typing import Any
 
 import numpy as np
 
-from .geometry.alignment import align_se2
+from .geometry.alignment import align_poses
 from .geometry.frames import wrap_angle
 from .geometry.labels import connectivity_percent, is_fully_connected
 
@@ -24,7 +24,7 @@ def pose_errors(pred: Any, gt: Any) -> tuple[np.ndarray, np.ndarray]:
     """Per-panorama translation and rotation errors after aligning ``pred`` onto ``gt``.
 
     The least-squares proper SE(2) motion of predicted onto true camera positions
-    (:func:`~graph_covis_pyg.geometry.alignment.align_se2`) is applied to the predicted poses
+    (:func:`~graph_covis_pyg.geometry.alignment.align_poses`) is applied to the predicted poses
     (positions, and its angle added to the yaws), so predictions in any frame are comparable.
 
     Args:
@@ -38,11 +38,9 @@ def pose_errors(pred: Any, gt: Any) -> tuple[np.ndarray, np.ndarray]:
     pred, gt = _to_numpy(pred, "pred"), _to_numpy(gt, "gt")
     if pred.shape != gt.shape:
         raise ValueError(f"pred and gt differ in shape: {pred.shape} vs {gt.shape}")
-    rot, t = align_se2(pred[:, :2], gt[:, :2])
-    xy = pred[:, :2] @ rot.T + t
-    yaw = pred[:, 2] + np.arctan2(rot[1, 0], rot[0, 0])
-    ate = np.linalg.norm(xy - gt[:, :2], axis=-1)
-    are = np.degrees(np.abs(wrap_angle(yaw - gt[:, 2])))
+    aligned = align_poses(pred, gt)
+    ate = np.linalg.norm(aligned[:, :2] - gt[:, :2], axis=-1)
+    are = np.degrees(np.abs(wrap_angle(aligned[:, 2] - gt[:, 2])))
     return ate, are
 
 

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from graph_covis_pyg.geometry import frames as F
-from graph_covis_pyg.geometry.alignment import align_se2
+from graph_covis_pyg.geometry.alignment import align_poses, align_se2
 from graph_covis_pyg.metrics import group_connectivity, pose_errors, summarize
 
 RNG = np.random.default_rng(0)
@@ -40,6 +40,16 @@ def test_align_se2_recovers_rotation_and_degenerate_cases() -> None:
     np.testing.assert_allclose(t, [3.0, -2.0])
     with pytest.raises(ValueError, match="N, 2"):
         align_se2(np.zeros((3, 2)), np.zeros((2, 2)))
+
+
+def test_align_poses_undoes_a_rigid_motion_with_wrapped_yaws() -> None:
+    rng = np.random.default_rng(7)  # its own draws: the shared RNG feeds later tests
+    truth = np.column_stack([rng.uniform(-5, 5, (5, 2)), rng.uniform(-np.pi, np.pi, 5)])
+    moved = F.se2_compose(np.array([3.0, -1.0, 2.9]), truth)  # the same poses in another frame
+    aligned = align_poses(moved, truth)
+    np.testing.assert_allclose(aligned[:, :2], truth[:, :2], atol=1e-9)
+    np.testing.assert_allclose(F.wrap_angle(aligned[:, 2] - truth[:, 2]), 0.0, atol=1e-9)
+    assert np.all(np.abs(aligned[:, 2]) <= np.pi)
 
 
 def test_mirrored_estimate_does_not_align() -> None:

@@ -1,5 +1,5 @@
 """Pure-numpy geometry: frame conventions, ray casting, dense pair labels, rigid alignment."""
-from .alignment import align_se2
+from .alignment import align_poses, align_se2
 from .frames import (
     TWO_PI,
     azimuth_to_column,
@@ -69,5 +69,6 @@ __all__ = [
     "pair_score_matrix",
     "is_fully_connected",
     "connectivity_percent",
+    "align_poses",
     "align_se2",
 ]

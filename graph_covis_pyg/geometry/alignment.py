@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .frames import rot2
+from .frames import rot2, wrap_angle
 
 
 def align_se2(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -33,3 +33,12 @@ def align_se2(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     # atan2(0, 0) = 0 gives the identity in the degenerate case.
     rot = rot2(np.arctan2(cross, dot))
     return rot, mu_d - rot @ mu_s
+
+
+def align_poses(poses: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """``poses [N, 3]`` (x m, y m, yaw rad) moved by the :func:`align_se2` motion of their
+    positions onto ``ref [N, 3]``'s: positions mapped, the motion's angle added to the (wrapped)
+    yaws. The alignment the metrics use (SPEC §6)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    rot, t = align_se2(poses[:, :2], np.asarray(ref, dtype=np.float64)[:, :2])
+    return np.column_stack([poses[:, :2] @ rot.T + t, wrap_angle(poses[:, 2] + np.arctan2(rot[1, 0], rot[0, 0]))])
