@@ -28,9 +28,11 @@ class TrainConfig:
         channels_last: channels-last memory format for the ResNet trunk.
         num_workers: data-loading worker processes.
         seed: seeds the model initialisation, the training draws and the validation groups.
-        init_from: Graph-CoVis only: CoVisPose checkpoint to initialise ψ, EFMs, segment
-            embeddings and the dense head from (``GraphCoVis.from_covispose``).
-        init_lr_scale: learning-rate multiplier for the parameters copied by ``init_from``
+        init_from: Graph-CoVis only: checkpoint to start from. CoVisPose: ψ, EFMs, segment
+            embeddings and the dense head (``GraphCoVis.from_covispose``); Graph-CoVis: every
+            weight, to train a trained model further (``training.loop.init_graphcovis``).
+        init_lr_scale: learning-rate multiplier for the pairwise parameters
+            (``GraphCoVis.covispose_parameter_names``) when ``init_from`` is set
             (1 trains them like the fresh node and pose modules; below 1 keeps the pairwise
             features from being shaken while the fresh modules are still random).
         image_cache: folder for decoded images shared across runs (empty: memory only).

@@ -40,6 +40,7 @@ from ..data.groups import GroupDataset
 from ..data.splits import load_split_spaces
 from ..losses import covispose_loss, graph_covis_loss
 from ..models.covispose import CoVisPose
+from ..models.config import GraphCoVisConfig
 from ..models.graphcovis import GraphCoVis
 from ..synthetic import data_record
 from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -69,6 +70,29 @@ def load_model(path: str | os.PathLike, kind: str | None = None) -> nn.Module:
     model = build_model(ckpt["kind"], ckpt["model_config"])
     model.load_state_dict(ckpt["model"])
     return model.eval()
+
+
+def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig) -> GraphCoVis:
+    """A Graph-CoVis to train, started from the checkpoint ``path`` (``TrainConfig.init_from``).
+
+    A CoVisPose checkpoint gives ψ, the EFMs, the segment embeddings and the dense head
+    (:meth:`GraphCoVis.from_covispose`; the node and pose modules start fresh). A Graph-CoVis
+    checkpoint gives every weight, to train further (a new schedule on a trained model); its
+    model config must equal ``model_cfg``.
+
+    Raises:
+        ValueError: a Graph-CoVis checkpoint whose model config differs from ``model_cfg``.
+    """
+    src = load_model(path)
+    if isinstance(src, GraphCoVis):
+        if src.cfg.to_dict() != model_cfg.to_dict():
+            raise ValueError(
+                f"{path}: init_from: this Graph-CoVis checkpoint's model_config differs from the "
+                f"training config's; train with the same preset and model_overrides")
+        return src.train()
+    if not isinstance(src, CoVisPose):
+        raise ValueError(f"{path}: init_from: expected a CoVisPose or Graph-CoVis checkpoint")
+    return GraphCoVis.from_covispose(src, model_cfg)
 
 
 def validation_dataset(cfg: TrainConfig, data_root: str | os.PathLike, cache: ImageCache | None = None) -> GroupDataset:
@@ -190,8 +214,7 @@ def train(
     model_cfg = cfg.model_config()
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank
     if cfg.kind == "graphcovis" and cfg.init_from:
-        src = load_model(cfg.init_from, kind="covispose")
-        model: nn.Module = GraphCoVis.from_covispose(src, model_cfg)
+        model: nn.Module = init_graphcovis(cfg.init_from, model_cfg)
     else:
         model = build_model(cfg.kind, model_cfg.to_dict())
     model.to(device)

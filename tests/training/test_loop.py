@@ -94,6 +94,28 @@ def test_init_lr_scale_slows_only_the_copied_parameters(tiny_root, tiny_config, 
         tiny_config("graphcovis", init_lr_scale=0)
 
 
+def test_init_from_a_graphcovis_checkpoint_continues_its_weights(tiny_root, tiny_config, tmp_path):
+    cp = train(tiny_config("covispose", epochs=1), tiny_root, tmp_path / "cp", progress=False)
+    g1 = train(tiny_config("graphcovis", init_from=str(cp), epochs=1), tiny_root, tmp_path / "g1",
+               progress=False)
+    cfg = tiny_config("graphcovis", init_from=str(g1), epochs=1)
+    start = loop_mod.init_graphcovis(g1, cfg.model_config())
+    first = load_model(g1, kind="graphcovis")
+    assert start.training
+    # every weight comes from the Graph-CoVis checkpoint, the node and pose modules included
+    for (n, a), (_, b) in zip(start.state_dict().items(), first.state_dict().items()):
+        assert torch.equal(a, b), n
+    g2 = train(cfg, tiny_root, tmp_path / "g2", progress=False)
+    second = load_model(g2, kind="graphcovis")
+    pose_w = [n for n, _ in second.named_parameters() if n.startswith("pose_decoder.")]
+    p1, p2 = dict(first.named_parameters()), dict(second.named_parameters())
+    moved = max(float((p2[n] - p1[n]).detach().abs().max()) for n in pose_w)
+    assert 0 < moved < 0.05 * max(float(p1[n].detach().abs().max()) for n in pose_w)
+    other = tiny_config("graphcovis", init_from=str(g1), model_overrides=dict(cfg.model_overrides, num_layers=2))
+    with pytest.raises(ValueError, match="model_config differs"):
+        loop_mod.init_graphcovis(g1, other.model_config())
+
+
 def test_training_attention_uses_the_math_kernel_on_cpu_with_the_same_gradients():
     from torch.profiler import ProfilerActivity, profile
     from torch_geometric.data import Batch
