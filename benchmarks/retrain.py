@@ -31,15 +31,28 @@ class Stage:
     """One ``graph-covis train`` run: ``kind`` and the flags after ``--data/--out``.
 
     ``{runs}`` in a flag is replaced by the runs folder (e.g. the previous stage's ``best.pt``).
+    The run folder is ``runs/<name>`` (``name`` defaults to ``kind``; a second stage of the same
+    kind needs its own).
     """
 
     kind: str
     flags: tuple[str, ...] = field(default_factory=tuple)
+    name: str = ""
+
+    @property
+    def run_name(self) -> str:
+        """The stage's run folder name under the runs folder."""
+        return self.name or self.kind
 
     def argv(self, data: Path, runs: Path, extra: Sequence[str] = ()) -> list[str]:
         """``graph-covis`` arguments of this stage (without the program name)."""
         flags = [f.replace("{runs}", str(runs)) for f in self.flags]
-        return ["train", self.kind, "--data", str(data), "--out", str(runs / self.kind), *flags, *extra]
+        return ["train", self.kind, "--data", str(data), "--out", str(runs / self.run_name), *flags, *extra]
+
+
+def shipped_stages(recipe: Sequence[Stage]) -> dict[str, Stage]:
+    """``{kind: stage}``: the last stage of each kind, whose ``best.pt`` is exported as ``<kind>_cpu.pt``."""
+    return {stage.kind: stage for stage in recipe}
 
 
 #: The shipped ``cpu`` checkpoints' recipe. The ``--set`` flags repeat today's ``cpu`` preset
@@ -87,8 +100,9 @@ def retrain(
 
     Args:
         data_dir: where the training data is written (kept and reused when complete).
-        runs_dir: one run folder per stage, ``runs_dir/<kind>``.
-        checkpoint_dir: receives ``<kind>_cpu.pt`` and ``<kind>_cpu.json`` of each stage.
+        runs_dir: one run folder per stage, ``runs_dir/<name>`` (:attr:`Stage.run_name`).
+        checkpoint_dir: receives ``<kind>_cpu.pt`` and ``<kind>_cpu.json`` of the last stage of
+            each kind (:func:`shipped_stages`).
         recipe: the stages (default: :data:`RECIPE`).
         train_data: ``(seed, homes, width)`` of the synthetic training data.
         extra: flags appended to every ``graph-covis train`` call (tests: tiny runs).
@@ -114,8 +128,9 @@ def retrain(
     runs.mkdir(parents=True, exist_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     exported: dict[str, Path] = {}
+    shipped = shipped_stages(recipe)
     for stage in recipe:
-        run = runs / stage.kind
+        run = runs / stage.run_name
         argv = stage.argv(data, runs, extra)
         if finished(run, parse_train_config(argv).epochs):
             log(f"{stage.kind}: {run} is finished, kept")
@@ -125,6 +140,8 @@ def retrain(
             rc = graph_covis(argv + (["--resume"] if resume else []))
             if rc != 0:
                 raise RuntimeError(f"retrain: `graph-covis {' '.join(argv)}` exited with {rc}")
+        if shipped[stage.kind] is not stage:
+            continue  # a later stage of this kind starts from it and is the one shipped
         target = out / f"{stage.kind}_cpu.pt"
         rc = graph_covis(["export", str(run / "best.pt"), "--out", str(target), "--data", str(data),
                           "--synthetic", ",".join(map(str, train_data))])

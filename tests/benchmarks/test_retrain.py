@@ -21,7 +21,7 @@ SHIPPED = REPO / "benchmarks" / "checkpoints"
 LOCAL_FIELDS = ("image_cache", "init_from")
 
 
-@pytest.mark.parametrize("stage", rt.RECIPE, ids=lambda s: s.kind)
+@pytest.mark.parametrize("stage", rt.shipped_stages(rt.RECIPE).values(), ids=lambda s: s.kind)
 def test_recipe_is_the_shipped_training_config(stage):
     meta_path = SHIPPED / f"{stage.kind}_cpu.json"
     if not meta_path.is_file():
@@ -36,10 +36,24 @@ def test_recipe_is_the_shipped_training_config(stage):
 
 
 def test_recipe_chains_the_stages():
-    first, second = rt.RECIPE
-    cfg = parse_train_config(second.argv(Path("/data"), Path("/runs")))
-    assert (first.kind, second.kind) == ("covispose", "graphcovis")
-    assert cfg.init_from == str(Path("/runs") / first.kind / "best.pt")
+    assert rt.RECIPE[0].kind == "covispose" and rt.RECIPE[-1].kind == "graphcovis"
+    assert set(rt.shipped_stages(rt.RECIPE)) == {"covispose", "graphcovis"}
+    names = [s.run_name for s in rt.RECIPE]
+    assert len(set(names)) == len(names), "every stage needs its own run folder"
+    for prev, stage in zip(rt.RECIPE, rt.RECIPE[1:]):  # each stage starts from the one before
+        cfg = parse_train_config(stage.argv(Path("/data"), Path("/runs")))
+        assert cfg.init_from == str(Path("/runs") / prev.run_name / "best.pt")
+
+
+def test_a_later_stage_of_a_kind_is_the_shipped_one_and_has_its_own_run_folder():
+    cp = rt.Stage("covispose")
+    g1 = rt.Stage("graphcovis", ("--init-from", "{runs}/covispose/best.pt"))
+    g2 = rt.Stage("graphcovis", ("--init-from", "{runs}/graphcovis/best.pt"), name="graphcovis-more")
+    assert rt.shipped_stages([cp, g1, g2]) == {"covispose": cp, "graphcovis": g2}
+    assert rt.shipped_stages([cp, g1])["graphcovis"] is g1
+    argv = g2.argv(Path("/data"), Path("/runs"))
+    assert argv[argv.index("--out") + 1] == str(Path("/runs/graphcovis-more"))
+    assert argv[argv.index("--init-from") + 1] == str(Path("/runs/graphcovis/best.pt"))
 
 
 def test_smoke_retrain_trains_exports_and_evaluates_its_own_checkpoints(tmp_path):
@@ -52,16 +66,17 @@ def test_smoke_retrain_trains_exports_and_evaluates_its_own_checkpoints(tmp_path
         pt, meta = d / "checkpoints" / f"{kind}_cpu.pt", d / "checkpoints" / f"{kind}_cpu.json"
         assert json.loads(meta.read_text())["sha256"] == zind.sha256(pt)
         assert results["config"]["checkpoints"][kind]["sha256"] == zind.sha256(pt)
-        assert rt.finished(d / "runs" / kind, 1)
+    assert all(rt.finished(d / "runs" / stage.run_name, 1) for stage in rt.RECIPE)
     gmeta = json.loads((d / "checkpoints" / "graphcovis_cpu.json").read_text())
-    assert gmeta["train_config"]["init_from"] == str(d / "runs" / "covispose" / "best.pt")
+    assert gmeta["train_config"]["init_from"] == str(d / "runs" / rt.RECIPE[-2].run_name / "best.pt")
     assert gmeta["train_config"]["init_lr_scale"] == 0.1
 
     # a rerun keeps finished stages; a stage asked for more epochs than its last.pt has is not finished
-    assert not rt.finished(d / "runs" / "graphcovis", 2)
-    before = {k: (d / "runs" / k / "last.pt").stat().st_mtime_ns for k in zind.KINDS}
+    assert not rt.finished(d / "runs" / rt.RECIPE[-1].run_name, 2)
+    lasts = [d / "runs" / stage.run_name / "last.pt" for stage in rt.RECIPE]
+    before = [p.stat().st_mtime_ns for p in lasts]
     assert zind.main(args) == 0
-    assert before == {k: (d / "runs" / k / "last.pt").stat().st_mtime_ns for k in zind.KINDS}
+    assert before == [p.stat().st_mtime_ns for p in lasts]
 
 
 def test_training_data_ready_checks_the_manifest(tmp_path):
