@@ -160,15 +160,18 @@ def match_nll(tokens: Tensor, corr: Tensor) -> Tensor:
     return F.cross_entropy(logits.reshape(-1, w), target.reshape(-1), reduction="none").view(k, t)
 
 
-def _pose_sq_error(pred: Tensor, true: Tensor) -> Tensor:
-    """``‖r − r̂‖² + ‖t − t̂‖²`` per pose, ``[..., 4] -> [...]``."""
-    return (pred - true).pow(2).sum(dim=-1)
+def _pose_sq_error(pred: Tensor, true: Tensor, mask: Tensor, num_groups: int) -> tuple[Tensor, Tensor]:
+    """``(Σ ‖t − t̂‖², Σ ‖r − r̂‖²) / num_groups`` over the poses ``[..., 4]`` where ``mask [...]``."""
+    sq = (pred - true).pow(2) * mask[..., None]
+    return sq[..., :2].sum() / num_groups, sq[..., 2:].sum() / num_groups
 
 
 def graph_covis_loss(pred: dict[str, Tensor], data, cfg: AnyConfig) -> tuple[Tensor, dict[str, Tensor]]:
     """Graph-CoVis loss ``L_n + L_e`` of ``pred`` (:class:`GraphCoVis` outputs) on batch ``data``.
 
-    Returns ``(total, parts)`` with ``parts`` = detached ``ng, nr, node, ac, b, cv, edge, total``.
+    Returns ``(total, parts)`` with ``parts`` = detached ``ng, nr, node, ac, b, cv, edge, total``
+    and the translation (metres²) and rotation (unit-circle) halves of the node terms,
+    ``ng_t + ng_rot = ng`` and ``nr_t + nr_rot = nr``, to watch their balance while training.
     """
     wts = _weights(cfg)
     batch = _batch_vector(data)
@@ -176,20 +179,21 @@ def graph_covis_loss(pred: dict[str, Tensor], data, cfg: AnyConfig) -> tuple[Ten
     pose_hat = pred["pose"].float()
     pose = data.pose.float()
     non_origin = data.node_rank != 0
-    ng = (_pose_sq_error(pose_hat, pose) * non_origin).sum() / num_groups
+    ng_t, ng_rot = _pose_sq_error(pose_hat, pose, non_origin, num_groups)
+    ng = ng_t + ng_rot
 
     dense_hat, mask = to_dense_batch(normalize_rotation(pose_hat), batch)  # [G, Nmax, 4]
     dense_true, _ = to_dense_batch(pose, batch)
-    rel_err = _pose_sq_error(pairwise_relative(dense_hat), pairwise_relative(dense_true))
     eye = torch.eye(mask.shape[1], dtype=torch.bool, device=mask.device)
     pair_mask = mask[:, :, None] & mask[:, None, :] & ~eye
-    nr = (rel_err * pair_mask).sum() / num_groups
+    nr_t, nr_rot = _pose_sq_error(pairwise_relative(dense_hat), pairwise_relative(dense_true), pair_mask, num_groups)
+    nr = nr_t + nr_rot
     node = ng + wts.beta_r * nr
 
     edge_ids = torch.arange(data.edge_index.shape[1], device=data.edge_index.device)
     parts = dense_loss(pred, data, edge_ids, wts)
     total = node + parts["edge"]
-    parts.update(ng=ng, nr=nr, node=node, total=total)
+    parts.update(ng=ng, nr=nr, node=node, total=total, ng_t=ng_t, ng_rot=ng_rot, nr_t=nr_t, nr_rot=nr_rot)
     return total, {k: v.detach() for k, v in parts.items()}
 
 

@@ -141,6 +141,15 @@ def test_relative_term_matches_numpy_reference():
     ng = np.sum((p[1:] - data.pose.double().numpy()[1:]) ** 2)
     assert parts["nr"].item() == pytest.approx(nr, rel=1e-5)
     assert parts["ng"].item() == pytest.approx(ng, rel=1e-5)
+    ng_t = np.sum((p[1:, :2] - data.pose.double().numpy()[1:, :2]) ** 2)
+    assert parts["ng_t"].item() == pytest.approx(ng_t, rel=1e-5)
+    assert parts["ng_rot"].item() == pytest.approx(ng - ng_t, rel=1e-5)
+    nr_t = sum(
+        np.sum((frames.se2_relative(hat[i], hat[j])[:2] - frames.se2_relative(true[i], true[j])[:2]) ** 2)
+        for i in range(4) for j in range(4) if i != j
+    )
+    assert parts["nr_t"].item() == pytest.approx(nr_t, rel=1e-5)
+    assert parts["nr_rot"].item() == pytest.approx(nr - nr_t, rel=1e-5)
 
 
 def test_batch_loss_is_the_mean_of_group_losses():
