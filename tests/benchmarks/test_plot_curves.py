@@ -43,3 +43,23 @@ def test_chain_offsets_each_run_by_the_previous_total(tmp_path, monkeypatch):
     plot_curves.plot_runs([tmp_path / "a", tmp_path / "b"], tmp_path / "c.png", chain=True)
     starts = sorted({round(xs[0], 9) for xs in drawn})
     assert starts == [0.1, 0.4]  # run b starts after run a's 0.3 CPU-hours
+
+
+def test_checkpoint_metadata_history_reads_like_metrics_csv(tmp_path):
+    import json
+
+    rows = [{"epoch": e, "cpu_hours": 0.1 * e, "val_rot_err_mean_deg": 9.0 / e, "val_rot_err_median_deg": 4.0 / e,
+             "val_pos_err_mean_m": 2.0 / e, "val_pos_err_median_m": 1.0 / e, "val_corr_deg": 30.0 / e}
+            for e in (1, 2)]
+    meta = tmp_path / "graphcovis_cpu.json"
+    meta.write_text(json.dumps({"kind": "graphcovis", "history": rows}))
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "metrics.csv").write_text(HEADER + "".join(
+        f"{r['epoch']},{r['cpu_hours']},{r['val_rot_err_mean_deg']},{r['val_rot_err_median_deg']},"
+        f"{r['val_pos_err_mean_m']},{r['val_pos_err_median_m']},{r['val_corr_deg']}\n" for r in rows))
+    assert plot_curves.read_metrics(meta) == plot_curves.read_metrics(tmp_path / "run")
+    out = tmp_path / "c.png"
+    assert plot_curves.main([str(meta), str(tmp_path / "run"), "--chain", "--out", str(out)]) == 0
+    assert out.is_file()
+    (tmp_path / "other.json").write_text(json.dumps({"kind": "graphcovis"}))
+    assert plot_curves.main([str(tmp_path / "other.json"), "--out", str(out)]) == 2
