@@ -7,7 +7,8 @@ Node terms (Graph-CoVis), per group then averaged over the groups of the batch:
 * ``L_nr = Σ_i Σ_{j≠i} ‖r_ij − r̂_ij‖² + ‖t_ij − t̂_ij‖²`` on ``i_T_j`` computed from the
   predicted globals (rotations normalised first, so every ``i_T_j`` is a proper pose) and
   from the true globals, with :func:`graph_covis_pyg.nn.pose.se2_relative`;
-* ``L_n = L_ng + β_r L_nr``.
+* ``L_n = L_ng + β_r L_nr``. ``β_nt`` (ours, 1 as in the paper unless set) multiplies the
+  translation half ``‖t − t̂‖²`` of both terms, to balance metres² against the unit circle.
 
 The origin is the node with ``node_rank == 0``. Sums over nodes follow the paper, so a group of
 five weighs more than a group of three.
@@ -170,8 +171,8 @@ def graph_covis_loss(pred: dict[str, Tensor], data, cfg: AnyConfig) -> tuple[Ten
     """Graph-CoVis loss ``L_n + L_e`` of ``pred`` (:class:`GraphCoVis` outputs) on batch ``data``.
 
     Returns ``(total, parts)`` with ``parts`` = detached ``ng, nr, node, ac, b, cv, edge, total``
-    and the translation (metres²) and rotation (unit-circle) halves of the node terms,
-    ``ng_t + ng_rot = ng`` and ``nr_t + nr_rot = nr``, to watch their balance while training.
+    and the unweighted translation (metres²) and rotation (unit-circle) halves of the node
+    terms, ``β_nt ng_t + ng_rot = ng`` and ``β_nt nr_t + nr_rot = nr``, to watch their balance.
     """
     wts = _weights(cfg)
     batch = _batch_vector(data)
@@ -180,14 +181,14 @@ def graph_covis_loss(pred: dict[str, Tensor], data, cfg: AnyConfig) -> tuple[Ten
     pose = data.pose.float()
     non_origin = data.node_rank != 0
     ng_t, ng_rot = _pose_sq_error(pose_hat, pose, non_origin, num_groups)
-    ng = ng_t + ng_rot
+    ng = wts.beta_nt * ng_t + ng_rot
 
     dense_hat, mask = to_dense_batch(normalize_rotation(pose_hat), batch)  # [G, Nmax, 4]
     dense_true, _ = to_dense_batch(pose, batch)
     eye = torch.eye(mask.shape[1], dtype=torch.bool, device=mask.device)
     pair_mask = mask[:, :, None] & mask[:, None, :] & ~eye
     nr_t, nr_rot = _pose_sq_error(pairwise_relative(dense_hat), pairwise_relative(dense_true), pair_mask, num_groups)
-    nr = nr_t + nr_rot
+    nr = wts.beta_nt * nr_t + nr_rot
     node = ng + wts.beta_r * nr
 
     edge_ids = torch.arange(data.edge_index.shape[1], device=data.edge_index.device)

@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -150,6 +151,11 @@ def test_relative_term_matches_numpy_reference():
     )
     assert parts["nr_t"].item() == pytest.approx(nr_t, rel=1e-5)
     assert parts["nr_rot"].item() == pytest.approx(nr - nr_t, rel=1e-5)
+    # β_nt weighs only the translation halves
+    _, w = graph_covis_loss(pred, data, dataclasses.replace(WEIGHTS, beta_nt=0.25))
+    assert w["ng"].item() == pytest.approx(0.25 * ng_t + (ng - ng_t), rel=1e-5)
+    assert w["nr"].item() == pytest.approx(0.25 * nr_t + (nr - nr_t), rel=1e-5)
+    assert w["ng_t"].item() == pytest.approx(ng_t, rel=1e-5)
 
 
 def test_batch_loss_is_the_mean_of_group_losses():

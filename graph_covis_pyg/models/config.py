@@ -115,9 +115,11 @@ class FeatureConfig(_Config):
 @dataclass
 class LossConfig(_Config):
     """Loss weights: ``L = L_ng + β_r L_nr + β_ac L_ac + β_b L_b + β_cv L_cv`` (CoVisPose:
-    ``β_t L_t + β_rot L_rot`` instead of the node terms)."""
+    ``β_t L_t + β_rot L_rot`` instead of the node terms). ``β_nt`` weighs the translation half
+    of both node terms against their rotation half (1: the paper's plain sum)."""
 
     beta_r: float = 0.1  # relative node loss (paper: 0.1)
+    beta_nt: float = 1.0  # translation half of L_ng and L_nr (ours; paper: 1)
     beta_ac: float = 1.0  # angular correspondence
     beta_b: float = 1.0  # floor-wall boundary
     beta_cv: float = 1.0  # co-visibility
