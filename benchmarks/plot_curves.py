@@ -5,9 +5,10 @@
 
 Each run is a run folder with the ``metrics.csv`` that ``graph-covis train`` writes, or the
 ``.json`` metadata of an exported checkpoint (its ``history``: the same rows), so the shipped
-weights' curves can be drawn without their run folders; the legend uses the folder or file names. ``--chain`` is for stages that start from the previous run (Graph-CoVis
-``--init-from`` a CoVisPose run): each run's CPU-hours start where the previous run's last
-epoch ended, so the x axis is the total compute spent.
+weights' curves can be drawn without their run folders; the legend uses the folder or file
+names. ``--chain`` is for stages that start from the previous run (Graph-CoVis ``--init-from``
+a CoVisPose or an earlier Graph-CoVis run): each run's CPU-hours start where the previous run's
+last epoch ended, so the x axis is the total compute spent.
 """
 from __future__ import annotations
 

@@ -29,7 +29,8 @@ def _train_parser(sub) -> None:
     p.add_argument("--out", required=True, help="run folder (last.pt, best.pt, metrics.csv, tb/)")
     p.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
-    p.add_argument("--init-from", default="", help="Graph-CoVis: checkpoint to start from: CoVisPose (the pairwise parts) "
+    p.add_argument("--init-from", default="",
+                   help="Graph-CoVis: checkpoint to start from: CoVisPose (the pairwise parts) "
                         "or Graph-CoVis (every weight, to train it further)")
     p.add_argument("--init-lr-scale", type=float,
                    help="Graph-CoVis: learning-rate multiplier for the pairwise parts (those a CoVisPose "
