@@ -90,9 +90,7 @@ def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig) -> Gra
                 f"{path}: init_from: this Graph-CoVis checkpoint's model_config differs from the "
                 f"training config's; train with the same preset and model_overrides")
         return src.train()
-    if not isinstance(src, CoVisPose):
-        raise ValueError(f"{path}: init_from: expected a CoVisPose or Graph-CoVis checkpoint")
-    return GraphCoVis.from_covispose(src, model_cfg)
+    return GraphCoVis.from_covispose(src, model_cfg)  # load_model gives only the two kinds
 
 
 def validation_dataset(cfg: TrainConfig, data_root: str | os.PathLike, cache: ImageCache | None = None) -> GroupDataset:
