@@ -195,16 +195,18 @@ def leakage_warning(trained_on: dict[str, Any] | None, seed: int, homes: int, ve
 
     Home ``i`` of a seed is the same home whatever the number of homes, but the train / val /
     test partition depends on that number: the same seed with another ``homes`` can put this
-    test split's homes in the training split. Another seed (or generator version) gives other
-    homes. Returns ``None`` when the test split is held out or the checkpoint does not say what
+    test split's homes in the training split, unless that data was generated with
+    ``partition_homes == homes`` (its extra homes are all train). Another seed (or generator
+    version) gives other homes. Returns ``None`` when the test split is held out or the checkpoint does not say what
     it was trained on.
     """
     syn = (trained_on or {}).get("synthetic")
     if not syn or syn.get("generator_version") != version or syn.get("seed") != seed:
         return None
-    if syn.get("homes") != homes:
-        return (f"it was trained on seed {seed} with {syn.get('homes')} homes; the test split of {homes} homes "
-                "is partitioned differently and may contain its training homes")
+    partitioned = syn.get("partition_homes") or syn.get("homes")  # val/test drawn from these
+    if partitioned != homes:
+        return (f"it was trained on seed {seed} with {syn.get('homes')} homes partitioned as {partitioned}; "
+                f"the test split of {homes} homes is partitioned differently and may contain its training homes")
     return None
 
 

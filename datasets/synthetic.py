@@ -1,10 +1,12 @@
 r"""Command line: write synthetic homes in ZInD's on-disk format.
 
     python -m datasets.synthetic --out DIR --homes N --seed S [--width 512] [--workers K]
-                                 [--overwrite] [--stats]
+                                 [--partition-homes M] [--overwrite] [--stats]
 
 Writes ``DIR/0000 ... DIR/<N-1>`` (``zind_data.json`` + ``panos/*.jpg``) and
 ``DIR/zind_partition.json``; deterministic for a given seed, whatever ``--workers``.
+``--partition-homes M`` keeps the val and test homes of the ``M``-home dataset of the same seed
+and puts every home after the first ``M`` in train (more training homes, same evaluation).
 
 The implementation is :mod:`graph_covis_pyg.synthetic` (the benchmark and the tests import
 it). This repo-root ``datasets/`` folder holds command-line entry points only: installed as a
@@ -38,6 +40,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--workers", type=int, default=1, help="worker processes (default: 1)")
     p.add_argument(
+        "--partition-homes", type=int, default=None, metavar="M",
+        help="draw val/test from the first M homes, as an M-home dataset does; later homes go to "
+             "train (default: all homes)",
+    )
+    p.add_argument(
         "--overwrite", action="store_true", help="replace the generator's earlier output in --out"
     )
     p.add_argument(
@@ -60,6 +67,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             width=args.width,
             workers=args.workers,
             overwrite=args.overwrite,
+            partition_homes=args.partition_homes,
         )
     except (ValueError, FileExistsError) as exc:
         parser.error(str(exc))

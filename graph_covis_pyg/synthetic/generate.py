@@ -2,7 +2,8 @@ r"""Generate a synthetic ZInD-format dataset: homes -> tour folders, partition, 
 
 Every home ``i`` draws all its randomness from :class:`numpy.random.SeedSequence` keyed by
 ``(seed, i)`` (layout, textures and each panorama's photometry on separate streams), so a
-dataset is a pure function of ``(seed, homes, width)``: byte-identical JSON and identical
+dataset is a pure function of ``(seed, homes, width)`` (and ``partition_homes``, which only
+moves homes between splits): byte-identical JSON and identical
 images whatever the number of worker processes, and home ``i`` is the same home in datasets
 of any size. The layout does not depend on ``width``.
 
@@ -104,16 +105,24 @@ def _write_home(args: tuple[str, int, int, int]) -> int:
     return len(jpegs)
 
 
-def make_partition(tour_ids: list[str], seed: int) -> dict[str, list[str]]:
+def make_partition(tour_ids: list[str], seed: int, partition_homes: int | None = None) -> dict[str, list[str]]:
     """Seeded train / val / test split of ``tour_ids`` (about 80/10/10; with 3 or more tours
-    val and test get at least one each)."""
+    val and test get at least one each).
+
+    With ``partition_homes`` the split is drawn over the first ``partition_homes`` tours only,
+    exactly as for a dataset of that many, and every later tour goes to train: more training
+    homes with the same val and test homes.
+    """
+    extra: list[str] = []
+    if partition_homes is not None:
+        tour_ids, extra = tour_ids[:partition_homes], tour_ids[partition_homes:]
     n = len(tour_ids)
     n_val = max(1, round(VAL_SHARE * n)) if n >= 3 else 0
     n_test = max(1, round(TEST_SHARE * n)) if n >= 3 else (1 if n == 2 else 0)
     order = _rng(seed, *_PARTITION_KEY).permutation(n)
     ids = [tour_ids[k] for k in order]
     return {
-        "train": sorted(ids[n_val + n_test :]),
+        "train": sorted(ids[n_val + n_test :] + extra),
         "val": sorted(ids[:n_val]),
         "test": sorted(ids[n_val : n_val + n_test]),
     }
@@ -153,6 +162,7 @@ def generate_dataset(
     overwrite: bool = False,
     progress: bool = True,
     splits: Sequence[str] | None = None,
+    partition_homes: int | None = None,
 ) -> Path:
     """Write ``homes`` synthetic ZInD tours and their partition into ``out``.
 
@@ -169,12 +179,16 @@ def generate_dataset(
         splits: render only the homes of these splits (e.g. ``("val",)``); the tours written
             are byte-identical to the full dataset's and the partition lists them under their
             split, the other splits empty (default: all).
+        partition_homes: draw val and test from the first ``partition_homes`` homes, as a
+            dataset of that many homes does, and put all later homes in train (default: all
+            homes are partitioned). ``homes=4800, partition_homes=2400`` has twice the training
+            homes of the 2400-home dataset and the same val and test homes.
 
     Returns:
         ``out`` as a :class:`~pathlib.Path`.
 
     Raises:
-        ValueError: on a bad count, seed or width.
+        ValueError: on a bad count, seed or width, or ``partition_homes`` not in ``[1, homes]``.
         FileExistsError: ``out`` is a file, or a non-empty folder and ``overwrite`` is False.
     """
     homes = _check_int("homes", homes, 1)
@@ -183,11 +197,15 @@ def generate_dataset(
     width = _check_int("width", width, 8)
     if width % 2:
         raise ValueError(f"width must be even (images are width x width/2), got {width}")
+    if partition_homes is not None:
+        partition_homes = _check_int("partition_homes", partition_homes, 1)
+        if partition_homes > homes:
+            raise ValueError(f"partition_homes must be <= homes ({homes}), got {partition_homes}")
     out = Path(out)
     _prepare_folder(out, overwrite)
 
     ids = [tour_name(i) for i in range(homes)]
-    partition = make_partition(ids, seed)
+    partition = make_partition(ids, seed, partition_homes)
     if splits is not None:
         unknown = sorted(set(splits) - set(partition))
         if unknown:
@@ -211,6 +229,8 @@ def generate_dataset(
                 "panos": panos}
     if splits is not None:
         manifest["splits"] = sorted(splits)
+    if partition_homes is not None and partition_homes < homes:
+        manifest["partition_homes"] = partition_homes
     write_json_atomic(out / MANIFEST_FILE, manifest)
     write_json_atomic(out / PARTITION_FILE, partition)  # last: marks completion
     return out
@@ -219,8 +239,9 @@ def generate_dataset(
 def data_record(root: str | os.PathLike) -> dict[str, Any]:
     """Where a model's training data came from, for checkpoints and their metadata:
     ``{"root": absolute path}``, plus ``"synthetic": {seed, homes, width, generator_version}``
-    when ``root`` was written by :func:`generate_dataset` (read from its manifest), which is
-    enough to regenerate it and to tell whether a synthetic test split is held out from it."""
+    (and ``partition_homes`` or ``splits`` where it was generated with them) when ``root`` was
+    written by :func:`generate_dataset` (read from its manifest), which is enough to regenerate
+    it and to tell whether a synthetic test split is held out from it."""
     root = Path(root)
     record: dict[str, Any] = {"root": str(root.resolve())}
     try:
@@ -228,7 +249,8 @@ def data_record(root: str | os.PathLike) -> dict[str, Any]:
     except (OSError, ValueError):
         return record
     if isinstance(manifest, dict):
-        keys = ("seed", "homes", "width", "generator_version") + (("splits",) if "splits" in manifest else ())
+        keys = ("seed", "homes", "width", "generator_version") + tuple(
+            k for k in ("splits", "partition_homes") if k in manifest)
         record["synthetic"] = {k: manifest.get(k) for k in keys}
     return record
 

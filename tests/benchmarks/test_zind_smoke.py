@@ -223,6 +223,10 @@ def test_leakage_warning_only_for_the_same_seed_with_another_partition():
     assert zind.leakage_warning(syn, 0, 300, "w") is None  # other generator: other homes
     assert zind.leakage_warning(None, 0, 300, "v") is None
     assert zind.leakage_warning({"root": "/x"}, 0, 300, "v") is None
+    # extra training homes beyond a 300-home partition keep that partition's test homes out
+    more = {"synthetic": {**syn["synthetic"], "homes": 600, "partition_homes": 300}}
+    assert zind.leakage_warning(more, 0, 300, "v") is None
+    assert "partitioned as 300" in zind.leakage_warning(more, 0, 600, "v")
 
 
 def test_smoke_warns_when_checkpoints_were_trained_on_this_seeds_other_partition(tmp_path, capsys):

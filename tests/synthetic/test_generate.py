@@ -57,6 +57,32 @@ def test_partition_is_seeded_and_covers_every_tour_once():
     assert make_partition(["0000"], seed=0) == {"train": ["0000"], "val": [], "test": []}
 
 
+def test_partition_homes_adds_training_homes_and_keeps_val_and_test():
+    ids = [f"{i:04d}" for i in range(40)]
+    base = make_partition(ids[:20], seed=1)
+    more = make_partition(ids, seed=1, partition_homes=20)
+    assert more["val"] == base["val"] and more["test"] == base["test"]
+    assert more["train"] == sorted(base["train"] + ids[20:])
+    assert make_partition(ids, seed=1, partition_homes=40) == make_partition(ids, seed=1)
+    assert make_partition(ids, seed=1)["val"] != base["val"]  # without it, the split moves
+
+
+def test_partition_homes_dataset_matches_the_smaller_one_and_records_it(tmp_path):
+    from graph_covis_pyg.synthetic import data_record
+
+    small = generate_dataset(tmp_path / "s", homes=3, seed=2, width=16, progress=False)
+    big = generate_dataset(tmp_path / "b", homes=5, seed=2, width=16, progress=False, partition_homes=3)
+    ps, pb = (json.loads((r / PARTITION_FILE).read_text()) for r in (small, big))
+    assert pb["val"] == ps["val"] and pb["test"] == ps["test"]
+    assert pb["train"] == sorted(ps["train"] + ["0003", "0004"])
+    fs, fb = _files(small), _files(big)
+    assert all(fb[k] == v for k, v in fs.items() if k.startswith("000"))  # the same homes, byte for byte
+    assert data_record(big)["synthetic"]["partition_homes"] == 3
+    assert "partition_homes" not in data_record(small)["synthetic"]
+    with pytest.raises(ValueError, match="partition_homes"):
+        generate_dataset(tmp_path / "x", homes=3, seed=2, width=16, progress=False, partition_homes=4)
+
+
 def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "datasets.synthetic", *args],
@@ -75,10 +101,11 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
         ["--homes", "2", "--seed", "-1"],
         ["--homes", "2", "--seed", "0", "--workers", "0"],
         ["--homes", "2", "--seed", "0", "--width", "33"],
+        ["--homes", "2", "--seed", "0", "--partition-homes", "3"],
         ["--homes", "two", "--seed", "0"],
         ["--seed", "0"],
     ],
-    ids=["zero-homes", "negative-homes", "negative-seed", "zero-workers", "odd-width", "not-int", "missing"],
+    ids=["zero-homes", "negative-homes", "negative-seed", "zero-workers", "odd-width", "partition-above-homes", "not-int", "missing"],
 )
 def test_cli_bad_arguments_exit_2_with_one_line(tmp_path, args):
     res = _cli("--out", str(tmp_path / "out"), *args)
