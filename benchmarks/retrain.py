@@ -39,6 +39,9 @@ class Stage:
     kind: str
     flags: tuple[str, ...] = field(default_factory=tuple)
     name: str = ""
+    #: train on this many times the homes of the training data, with its val and test homes
+    #: (``python -m datasets.synthetic --partition-homes``; :func:`stage_data`)
+    homes_factor: int = 1
 
     @property
     def run_name(self) -> str:
@@ -49,6 +52,21 @@ class Stage:
         """``graph-covis`` arguments of this stage (without the program name)."""
         flags = [f.replace("{runs}", str(runs)) for f in self.flags]
         return ["train", self.kind, "--data", str(data), "--out", str(runs / self.run_name), *flags, *extra]
+
+
+def stage_data(stage: Stage, train_data: tuple[int, int, int] = TRAIN_DATA) -> tuple[int, ...]:
+    """``(seed, homes, width)`` of the data ``stage`` trains on, plus ``partition_homes`` when it
+    has more homes than ``train_data`` (the extra homes are all training homes)."""
+    seed, homes, width = train_data
+    if stage.homes_factor == 1:
+        return train_data
+    return (seed, homes * stage.homes_factor, width, homes)
+
+
+def data_folder(data_dir: Path, data: tuple[int, ...], train_data: tuple[int, int, int] = TRAIN_DATA) -> Path:
+    """Where :func:`retrain` writes ``data``: ``data_dir`` for ``train_data`` itself, else a
+    sibling folder named after its homes."""
+    return data_dir if tuple(data) == tuple(train_data) else data_dir.with_name(f"{data_dir.name}-h{data[1]}-p{data[3]}")
 
 
 def shipped_stages(recipe: Sequence[Stage]) -> dict[str, Stage]:
@@ -69,15 +87,31 @@ RECIPE: tuple[Stage, ...] = (
 )
 
 
-def training_data_ready(data: Path, train_data: tuple[int, int, int] = TRAIN_DATA) -> bool:
-    """Whether ``data`` holds the complete synthetic dataset ``(seed, homes, width)`` of this generator."""
+def training_data_ready(data: Path, train_data: tuple[int, ...] = TRAIN_DATA) -> bool:
+    """Whether ``data`` holds the complete synthetic dataset ``(seed, homes, width[, partition_homes])``
+    of this generator."""
     from graph_covis_pyg.synthetic import GENERATOR_VERSION, PARTITION_FILE, data_record
 
     syn = data_record(data).get("synthetic")
-    seed, homes, width = train_data
-    want = {"generator_version": GENERATOR_VERSION, "seed": seed, "homes": homes, "width": width}
+    seed, homes, width, *partition = train_data
+    want = {"generator_version": GENERATOR_VERSION, "seed": seed, "homes": homes, "width": width,
+            "partition_homes": partition[0] if partition else None}
     return (data / PARTITION_FILE).is_file() and syn is not None and "splits" not in syn and all(
         syn.get(k) == v for k, v in want.items())
+
+
+def _ensure_data(folder: Path, data: tuple[int, ...], log: Callable[[str], None]) -> None:
+    from graph_covis_pyg.synthetic import generate_dataset
+
+    seed, homes, width, *partition = data
+    if training_data_ready(folder, data):
+        log(f"training data: reusing {folder}")
+        return
+    more = f", val/test of the first {partition[0]}" if partition else ""
+    log(f"training data: {homes} synthetic homes, seed {seed}, width {width}{more} -> {folder}")
+    # the homes do not depend on the worker count, so use every core
+    generate_dataset(folder, homes=homes, seed=seed, width=width, workers=os.cpu_count() or 1, overwrite=True,
+                     partition_homes=partition[0] if partition else None)
 
 
 def finished(run: Path, epochs: int) -> bool:
@@ -103,7 +137,9 @@ def retrain(
     """Generate the training data, train every stage of ``recipe`` and export each ``best.pt``.
 
     Args:
-        data_dir: where the training data is written (kept and reused when complete).
+        data_dir: where the training data is written (kept and reused when complete); a stage
+            with more homes (:attr:`Stage.homes_factor`) gets its own folder beside it
+            (:func:`data_folder`).
         runs_dir: one run folder per stage, ``runs_dir/<name>`` (:attr:`Stage.run_name`).
         checkpoint_dir: receives ``<kind>_cpu.pt`` and ``<kind>_cpu.json`` of the last stage of
             each kind (:func:`shipped_stages`).
@@ -119,21 +155,16 @@ def retrain(
     """
     from graph_covis_pyg.cli import main as graph_covis
     from graph_covis_pyg.cli import parse_train_config
-    from graph_covis_pyg.synthetic import generate_dataset
 
-    data, runs, out = Path(data_dir), Path(runs_dir), Path(checkpoint_dir)
-    seed, homes, width = train_data
-    if training_data_ready(data, train_data):
-        log(f"training data: reusing {data}")
-    else:
-        log(f"training data: {homes} synthetic homes, seed {seed}, width {width} -> {data}")
-        # the homes do not depend on the worker count, so use every core
-        generate_dataset(data, homes=homes, seed=seed, width=width, workers=os.cpu_count() or 1, overwrite=True)
+    data_dir, runs, out = Path(data_dir), Path(runs_dir), Path(checkpoint_dir)
     runs.mkdir(parents=True, exist_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     exported: dict[str, Path] = {}
     shipped = shipped_stages(recipe)
     for stage in recipe:
+        stage_train_data = stage_data(stage, train_data)
+        data = data_folder(data_dir, stage_train_data, train_data)
+        _ensure_data(data, stage_train_data, log)
         run = runs / stage.run_name
         argv = stage.argv(data, runs, extra)
         if finished(run, parse_train_config(argv).epochs):
@@ -148,7 +179,7 @@ def retrain(
             continue  # a later stage of this kind starts from it and is the one shipped
         target = out / f"{stage.kind}_cpu.pt"
         rc = graph_covis(["export", str(run / "best.pt"), "--out", str(target), "--data", str(data),
-                          "--synthetic", ",".join(map(str, train_data))])
+                          "--synthetic", ",".join(map(str, stage_train_data))])
         if rc != 0:
             raise RuntimeError(f"retrain: exporting {run / 'best.pt'} exited with {rc}")
         exported[stage.kind] = target

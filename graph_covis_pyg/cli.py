@@ -126,9 +126,10 @@ def _export_parser(sub) -> None:
     p.add_argument("--out", required=True, help="e.g. benchmarks/checkpoints/covispose_cpu.pt")
     p.add_argument("--data", required=True, help="the data root the run was validated on")
     p.add_argument("--dtype", default="float16", choices=["float16", "bfloat16", "float32"])
-    p.add_argument("--synthetic", metavar="SEED,HOMES,WIDTH",
+    p.add_argument("--synthetic", metavar="SEED,HOMES,WIDTH[,PARTITION_HOMES]",
                    help="record that the training data is `python -m datasets.synthetic --seed SEED --homes HOMES "
-                        "--width WIDTH` (default: the checkpoint's own record, else --data's manifest)")
+                        "--width WIDTH [--partition-homes PARTITION_HOMES]` (default: the checkpoint's own "
+                        "record, else --data's manifest)")
 
 
 def _run_export(args) -> int:
@@ -139,10 +140,13 @@ def _run_export(args) -> int:
         from .synthetic import GENERATOR_VERSION
 
         try:
-            seed, homes, width = (int(x) for x in args.synthetic.split(","))
+            values = [int(x) for x in args.synthetic.split(",")]
+            if len(values) not in (3, 4):
+                raise ValueError
         except ValueError as exc:
-            raise UsageError(f"--synthetic {args.synthetic!r}: expected SEED,HOMES,WIDTH") from exc
-        data = {"synthetic": {"seed": seed, "homes": homes, "width": width, "generator_version": GENERATOR_VERSION}}
+            raise UsageError(f"--synthetic {args.synthetic!r}: expected SEED,HOMES,WIDTH[,PARTITION_HOMES]") from exc
+        syn = dict(zip(("seed", "homes", "width", "partition_homes"), values))
+        data = {"synthetic": {**syn, "generator_version": GENERATOR_VERSION}}
     meta = export_checkpoint(args.checkpoint, args.out, data_root=args.data, dtype=args.dtype, data=data)
     v = meta["val_metrics"]
     print(f"wrote {args.out} ({meta['size_bytes'] / 2**20:.1f} MiB) and its .json: val pos "

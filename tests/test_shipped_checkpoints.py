@@ -39,7 +39,8 @@ def test_shipped_checkpoint_reproduces_its_metadata(path, val_split):
     assert path.stat().st_size <= 15 * 2**20, f"{path.name} is over 15 MB"
     syn = meta["data"]["synthetic"]
     assert syn["generator_version"] == GENERATOR_VERSION, "the generator changed since the export"
-    root = val_split(syn["seed"], syn["homes"], syn["width"])
+    # with partition_homes, the val homes are those of the dataset of partition_homes homes
+    root = val_split(syn["seed"], syn.get("partition_homes") or syn["homes"], syn["width"])
     ckpt = load_checkpoint(path)
     cfg = TrainConfig.from_dict(ckpt["train_config"])
     val = evaluate(load_model(path), validation_dataset(cfg, root), batch_size=cfg.batch_size)

@@ -32,7 +32,10 @@ def test_recipe_is_the_shipped_training_config(stage):
     for k in LOCAL_FIELDS:
         cfg.pop(k), shipped.pop(k)
     assert cfg == shipped
-    assert tuple(meta["data"]["synthetic"][k] for k in ("seed", "homes", "width")) == rt.TRAIN_DATA
+    syn = meta["data"]["synthetic"]
+    recorded = tuple(syn[k] for k in ("seed", "homes", "width")) + (
+        (syn["partition_homes"],) if "partition_homes" in syn else ())
+    assert recorded == rt.stage_data(stage)
 
 
 def test_recipe_chains_the_stages():
@@ -87,6 +90,19 @@ def test_training_data_ready_checks_the_manifest(tmp_path):
     assert not rt.training_data_ready(root, (6, 3, 64))
     assert not rt.training_data_ready(root, (5, 3, 128))
     assert not rt.training_data_ready(tmp_path / "missing", (5, 3, 64))
+    more = generate_dataset(tmp_path / "m", homes=4, seed=5, width=64, progress=False, partition_homes=3)
+    assert rt.training_data_ready(more, (5, 4, 64, 3))
+    assert not rt.training_data_ready(more, (5, 4, 64))  # another partition
+    assert not rt.training_data_ready(root, (5, 3, 64, 2))
+
+
+def test_a_stage_with_more_homes_keeps_the_val_and_test_homes_in_its_own_folder():
+    base = (1, 2400, 256)
+    assert rt.stage_data(rt.Stage("graphcovis"), base) == base
+    more = rt.stage_data(rt.Stage("graphcovis", homes_factor=2), base)
+    assert more == (1, 4800, 256, 2400)
+    assert rt.data_folder(Path("/d/data"), base, base) == Path("/d/data")
+    assert rt.data_folder(Path("/d/data"), more, base) == Path("/d/data-h4800-p2400")
 
 
 def test_default_benchmark_homes_are_held_out_from_the_recipes_training_data():
