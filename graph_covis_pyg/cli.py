@@ -3,6 +3,7 @@
     graph-covis train covispose  --data DIR --out RUN [--preset cpu|paper] [--resume] [options]
     graph-covis train graphcovis --data DIR --out RUN --init-from RUN_COVISPOSE/best.pt [...]
     graph-covis export RUN/best.pt --out benchmarks/checkpoints/covispose_cpu.pt --data DIR
+    graph-covis evaluate CKPT --data DIR [--val-groups N] [--seed S] [--json out.json]
     graph-covis predict a.jpg b.jpg c.jpg [--checkpoint CKPT] [--method graphcovis|greedy|pgo]
                         [--json out.json] [--plot out.png] [--camera-height M] [--device cpu|cuda]
                         [--knn K]
@@ -154,6 +155,40 @@ def _run_export(args) -> int:
     return 0
 
 
+def _evaluate_parser(sub) -> None:
+    p = sub.add_parser("evaluate", help="a checkpoint's validation metrics, on as many val groups as you like")
+    p.add_argument("checkpoint", help="RUN/best.pt or a shipped file")
+    p.add_argument("--data", required=True, help="data root whose val split is evaluated")
+    p.add_argument("--val-groups", type=int, default=None, metavar="N",
+                   help="groups (pairs for CoVisPose) per size (default: the checkpoint's training config, "
+                        "64 for the cpu preset; more groups, less noise)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the drawn groups (default: the training config's, i.e. training's own val groups)")
+    p.add_argument("--json", default=None, help="also write the metrics to this file")
+
+
+def _run_evaluate(args) -> int:
+    import dataclasses
+
+    from .training import evaluate, load_checkpoint, load_model
+    from .training.config import TrainConfig
+    from .training.loop import validation_dataset
+
+    if args.val_groups is not None and args.val_groups < 1:
+        raise UsageError(f"--val-groups must be >= 1, got {args.val_groups}")
+    ckpt = load_checkpoint(args.checkpoint)
+    cfg = TrainConfig.from_dict(ckpt["train_config"])
+    changes = {k: v for k, v in (("val_groups_per_size", args.val_groups), ("seed", args.seed)) if v is not None}
+    cfg = dataclasses.replace(cfg, **changes)
+    val = evaluate(load_model(args.checkpoint), validation_dataset(cfg, args.data), batch_size=cfg.batch_size)
+    record = {"checkpoint": str(args.checkpoint), "data": str(args.data), "kind": ckpt["kind"],
+              "val_groups_per_size": cfg.val_groups_per_size, "seed": cfg.seed, "val_metrics": val}
+    if args.json:
+        Path(args.json).write_text(json.dumps(record, indent=1))
+    print(json.dumps(record, indent=1))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     # torch_geometric imports trigger torch's own deprecation notice; users cannot act on it.
     warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
@@ -161,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     _train_parser(sub)
     _export_parser(sub)
+    _evaluate_parser(sub)
     try:
         from .predict_cli import add_predict_parser
     except ImportError:  # predict is optional while it is being built
@@ -173,6 +209,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run_train(args)
         if args.command == "export":
             return _run_export(args)
+        if args.command == "evaluate":
+            return _run_evaluate(args)
         return args.func(args)
     except UsageError as exc:
         print(f"graph-covis {args.command}: error: {exc}", file=sys.stderr)

@@ -43,3 +43,27 @@ def test_data_record_reads_the_synthetic_manifest(tiny_root, tmp_path):
     assert data_record(tmp_path) == {"root": str(tmp_path.resolve())}  # not synthetic: the root only
     (tmp_path / "synthetic_manifest.json").write_text("{broken")
     assert data_record(tmp_path) == {"root": str(tmp_path.resolve())}
+
+
+def test_evaluate_command_reproduces_training_val_and_takes_more_groups(tiny_root, tiny_config, tmp_path, capsys):
+    from graph_covis_pyg.cli import main
+
+    best = train(tiny_config("covispose", epochs=1), tiny_root, tmp_path / "run", progress=False)
+    cfg = TrainConfig.from_dict(load_checkpoint(best)["train_config"])
+    expected = evaluate(load_model(best), validation_dataset(cfg, tiny_root), batch_size=cfg.batch_size)
+    capsys.readouterr()  # training's own printing
+    out = tmp_path / "val.json"
+    assert main(["evaluate", str(best), "--data", str(tiny_root), "--json", str(out)]) == 0
+    rec = json.loads(out.read_text())
+    assert rec["val_groups_per_size"] == cfg.val_groups_per_size and rec["seed"] == cfg.seed
+    assert rec["val_metrics"] == pytest.approx(expected)
+    assert json.loads(capsys.readouterr().out) == rec
+    # more groups of another draw: what the record says it evaluated
+    assert main(["evaluate", str(best), "--data", str(tiny_root), "--val-groups", "9", "--seed", "3",
+                 "--json", str(out)]) == 0
+    more = json.loads(out.read_text())
+    assert (more["val_groups_per_size"], more["seed"]) == (9, 3)
+    bigger = TrainConfig.from_dict({**cfg.to_dict(), "val_groups_per_size": 9, "seed": 3})
+    assert len(validation_dataset(bigger, tiny_root)) > len(validation_dataset(cfg, tiny_root))
+    assert main(["evaluate", str(best), "--data", str(tiny_root), "--val-groups", "0"]) == 2
+    assert "--val-groups" in capsys.readouterr().err
