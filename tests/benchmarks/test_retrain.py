@@ -112,3 +112,27 @@ def test_default_benchmark_homes_are_held_out_from_the_recipes_training_data():
     trained_on = {"synthetic": {"seed": seed, "homes": homes, "width": width, "generator_version": GENERATOR_VERSION}}
     assert zind.leakage_warning(trained_on, zind.DEFAULT_SEED, zind.DEFAULT_HOMES, GENERATOR_VERSION) is None
     assert width == zind.DEFAULT_WIDTH, "test homes must be rendered at the training width"
+
+
+def test_a_stage_with_more_homes_trains_and_exports_on_its_own_data(tmp_path):
+    from graph_covis_pyg.testing import TINY_MODEL
+    from graph_covis_pyg.training.config import merge_nested
+
+    tiny = tmp_path / "tiny.json"
+    model = merge_nested(TINY_MODEL, {"feature": {"image_height": 64, "num_columns": 32}})
+    tiny.write_text(json.dumps({"model_overrides": model, "bf16": False, "channels_last": False}))
+    extra = ["--config", str(tiny), "--epochs", "1", "--epoch-size", "4", "--batch-size", "2",
+             "--max-steps-per-epoch", "1", "--val-groups", "2", "--warmup-steps", "1", "--no-progress"]
+    recipe = (rt.Stage("covispose"),
+              rt.Stage("graphcovis", ("--init-from", "{runs}/covispose/best.pt"), homes_factor=2))
+    base = (3, 10, 64)
+    out = rt.retrain(tmp_path / "data", tmp_path / "runs", tmp_path / "ck", recipe=recipe, train_data=base,
+                     extra=extra, log=lambda _: None)
+    more = tmp_path / "data-h20-p10"
+    assert rt.training_data_ready(tmp_path / "data", base) and rt.training_data_ready(more, (3, 20, 64, 10))
+    parts = [json.loads((d / "zind_partition.json").read_text()) for d in (tmp_path / "data", more)]
+    assert parts[1]["val"] == parts[0]["val"] and len(parts[1]["train"]) == len(parts[0]["train"]) + 10
+    syn = json.loads(out["graphcovis"].with_suffix(".json").read_text())["data"]["synthetic"]
+    assert (syn["homes"], syn["partition_homes"]) == (20, 10)
+    cp = json.loads(out["covispose"].with_suffix(".json").read_text())["data"]["synthetic"]
+    assert cp["homes"] == 10 and "partition_homes" not in cp
