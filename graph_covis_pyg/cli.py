@@ -168,20 +168,12 @@ def _evaluate_parser(sub) -> None:
 
 
 def _run_evaluate(args) -> int:
-    import dataclasses
-
-    from .training import evaluate, load_checkpoint, load_model
-    from .training.config import TrainConfig
-    from .training.loop import validation_dataset
+    from .training import evaluate_checkpoint
 
     if args.val_groups is not None and args.val_groups < 1:
         raise UsageError(f"--val-groups must be >= 1, got {args.val_groups}")
-    ckpt = load_checkpoint(args.checkpoint)
-    cfg = TrainConfig.from_dict(ckpt["train_config"])
-    changes = {k: v for k, v in (("val_groups_per_size", args.val_groups), ("seed", args.seed)) if v is not None}
-    cfg = dataclasses.replace(cfg, **changes)
-    val = evaluate(load_model(args.checkpoint), validation_dataset(cfg, args.data), batch_size=cfg.batch_size)
-    record = {"checkpoint": str(args.checkpoint), "data": str(args.data), "kind": ckpt["kind"],
+    val, cfg = evaluate_checkpoint(args.checkpoint, args.data, val_groups_per_size=args.val_groups, seed=args.seed)
+    record = {"checkpoint": str(args.checkpoint), "data": str(args.data), "kind": cfg.kind,
               "val_groups_per_size": cfg.val_groups_per_size, "seed": cfg.seed, "val_metrics": val}
     if args.json:
         Path(args.json).write_text(json.dumps(record, indent=1))

@@ -31,9 +31,7 @@ def val_split(tmp_path_factory):
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])
 def test_shipped_checkpoint_reproduces_its_metadata(path, val_split):
     from graph_covis_pyg.synthetic import GENERATOR_VERSION
-    from graph_covis_pyg.training import evaluate, load_checkpoint, load_model
-    from graph_covis_pyg.training.config import TrainConfig
-    from graph_covis_pyg.training.loop import validation_dataset
+    from graph_covis_pyg.training import evaluate_checkpoint
 
     meta = json.loads(path.with_suffix(".json").read_text())
     assert path.stat().st_size <= 15 * 2**20, f"{path.name} is over 15 MB"
@@ -41,9 +39,7 @@ def test_shipped_checkpoint_reproduces_its_metadata(path, val_split):
     assert syn["generator_version"] == GENERATOR_VERSION, "the generator changed since the export"
     # with partition_homes, the val homes are those of the dataset of partition_homes homes
     root = val_split(syn["seed"], syn.get("partition_homes") or syn["homes"], syn["width"])
-    ckpt = load_checkpoint(path)
-    cfg = TrainConfig.from_dict(ckpt["train_config"])
-    val = evaluate(load_model(path), validation_dataset(cfg, root), batch_size=cfg.batch_size)
+    val, _ = evaluate_checkpoint(path, root)
     for k, v in meta["val_metrics"].items():
         assert val[k] == pytest.approx(v, abs=1e-4), k
 

@@ -104,6 +104,21 @@ def validation_dataset(cfg: TrainConfig, data_root: str | os.PathLike, cache: Im
     )
 
 
+def evaluate_checkpoint(
+    path: str | os.PathLike, data_root: str | os.PathLike, *,
+    val_groups_per_size: int | None = None, seed: int | None = None,
+) -> tuple[dict[str, float], TrainConfig]:
+    """Validation metrics of the checkpoint at ``path`` (a run's or a shipped file) on ``data_root``'s
+    val split, with the groups of its training config, or ``val_groups_per_size`` groups per size
+    drawn with ``seed`` where given. Returns the metrics (:func:`evaluate`) and the config used."""
+    import dataclasses
+
+    cfg = TrainConfig.from_dict(load_checkpoint(path)["train_config"])
+    changes = {k: v for k, v in (("val_groups_per_size", val_groups_per_size), ("seed", seed)) if v is not None}
+    cfg = dataclasses.replace(cfg, **changes)
+    return evaluate(load_model(path), validation_dataset(cfg, data_root), batch_size=cfg.batch_size), cfg
+
+
 def _git_commit() -> str:
     """The repository's HEAD commit (with ``-dirty`` when it has changes), or ``""`` outside git."""
     import subprocess
