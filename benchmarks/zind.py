@@ -586,6 +586,23 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return args
 
 
+def smoke_train_flags(folder: Path) -> list[str]:
+    """``graph-covis train`` flags of ``--retrain --smoke``: tiny models, one epoch of two steps.
+
+    Writes their config file into ``folder``.
+    """
+    from graph_covis_pyg.testing import TINY_MODEL
+    from graph_covis_pyg.training.config import merge_nested
+
+    folder.mkdir(parents=True, exist_ok=True)
+    tiny = folder / "smoke_config.json"
+    # the recipe's first stage sets the cpu preset's input size; the second must match it
+    model = merge_nested(TINY_MODEL, {"feature": {"image_height": 64, "num_columns": 32}})
+    tiny.write_text(json.dumps({"model_overrides": model, "bf16": False, "channels_last": False}))
+    return ["--config", str(tiny), "--epochs", "1", "--epoch-size", "8", "--batch-size", "4",
+            "--max-steps-per-epoch", "2", "--val-groups", "2", "--warmup-steps", "1"]
+
+
 def retrain_checkpoints(args: argparse.Namespace) -> Path:
     """Run :func:`benchmarks.retrain.retrain` in ``args.retrain_dir``; returns its checkpoint folder.
 
@@ -598,17 +615,7 @@ def retrain_checkpoints(args: argparse.Namespace) -> Path:
     extra: list[str] = ["--no-progress"] if args.no_progress else []
     train_data = rt.TRAIN_DATA
     if args.smoke:
-        from graph_covis_pyg.testing import TINY_MODEL
-
-        d.mkdir(parents=True, exist_ok=True)
-        tiny = d / "smoke_config.json"
-        from graph_covis_pyg.training.config import merge_nested
-
-        # the recipe's first stage sets the cpu preset's input size; the second must match it
-        model = merge_nested(TINY_MODEL, {"feature": {"image_height": 64, "num_columns": 32}})
-        tiny.write_text(json.dumps({"model_overrides": model, "bf16": False, "channels_last": False}))
-        extra += ["--config", str(tiny), "--epochs", "1", "--epoch-size", "8", "--batch-size", "4",
-                  "--max-steps-per-epoch", "2", "--val-groups", "2", "--warmup-steps", "1"]
+        extra += smoke_train_flags(d)
         train_data = (args.seed, SMOKE_HOMES, 128)
     try:
         rt.retrain(d / "data", d / "runs", d / "checkpoints", train_data=train_data, extra=extra, log=log)

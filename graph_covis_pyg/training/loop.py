@@ -14,6 +14,7 @@ RNG states are restored, the resumed run ends where an uninterrupted one would (
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -111,8 +112,6 @@ def evaluate_checkpoint(
     """Validation metrics of the checkpoint at ``path`` (a run's or a shipped file) on ``data_root``'s
     val split, with the groups of its training config, or ``val_groups_per_size`` groups per size
     drawn with ``seed`` where given. Returns the metrics (:func:`evaluate`) and the config used."""
-    import dataclasses
-
     cfg = TrainConfig.from_dict(load_checkpoint(path)["train_config"])
     changes = {k: v for k, v in (("val_groups_per_size", val_groups_per_size), ("seed", seed)) if v is not None}
     cfg = dataclasses.replace(cfg, **changes)

@@ -115,14 +115,7 @@ def test_default_benchmark_homes_are_held_out_from_the_recipes_training_data():
 
 
 def test_a_stage_with_more_homes_trains_and_exports_on_its_own_data(tmp_path):
-    from graph_covis_pyg.testing import TINY_MODEL
-    from graph_covis_pyg.training.config import merge_nested
-
-    tiny = tmp_path / "tiny.json"
-    model = merge_nested(TINY_MODEL, {"feature": {"image_height": 64, "num_columns": 32}})
-    tiny.write_text(json.dumps({"model_overrides": model, "bf16": False, "channels_last": False}))
-    extra = ["--config", str(tiny), "--epochs", "1", "--epoch-size", "4", "--batch-size", "2",
-             "--max-steps-per-epoch", "1", "--val-groups", "2", "--warmup-steps", "1", "--no-progress"]
+    extra = zind.smoke_train_flags(tmp_path) + ["--no-progress"]
     recipe = (rt.Stage("covispose"),
               rt.Stage("graphcovis", ("--init-from", "{runs}/covispose/best.pt"), homes_factor=2))
     base = (3, 10, 64)
