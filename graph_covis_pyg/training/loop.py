@@ -14,6 +14,8 @@ RNG states are restored, the resumed run ends where an uninterrupted one would (
 from __future__ import annotations
 
 import csv
+import ctypes
+import ctypes.util
 import dataclasses
 import io
 import json
@@ -153,6 +155,43 @@ def training_attention(device: torch.device):
     threads (0.835 -> 0.568 s). Elsewhere (CUDA) PyTorch's own choice stands.
     """
     return sdpa_kernel([SDPBackend.MATH]) if device.type == "cpu" else nullcontext()
+
+
+# Steps between two hand-backs of freed heap memory (see release_freed_memory).
+TRIM_EVERY_STEPS = 32
+_libc: Any = None  # the C library once loaded; False where it has no malloc_trim
+
+
+def release_freed_memory() -> bool:
+    """Hand the heap memory that training has freed back to the OS; ``False`` where unsupported.
+
+    On Linux, glibc keeps freed tensor buffers in its heap for reuse, and with this loop's mix of
+    buffer sizes the heap fragments instead of being reused: a CoVisPose run on 4,800 homes grew
+    by ~600 MB per epoch (0.8 GB to 6.8 GB resident in 8 minutes, all of it ``[heap]``) while its
+    live memory stayed near 1.3 GB. ``malloc_trim(0)`` returns the free pages of the heap without
+    moving anything. Other platforms and C libraries: a no-op.
+    """
+    global _libc
+    if _libc is None:
+        name = ctypes.util.find_library("c") if sys.platform.startswith("linux") else None
+        try:
+            _libc = ctypes.CDLL(name) if name else False
+        except OSError:
+            _libc = False
+    trim = getattr(_libc, "malloc_trim", None) if _libc else None
+    if trim is None:
+        return False
+    trim(0)
+    return True
+
+
+def resident_memory_gb() -> float:
+    """This process's resident memory now, GiB (NaN where ``/proc/self/statm`` is absent)."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except (OSError, ValueError, IndexError):
+        return math.nan
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**30
 
 
 def _lr_lambda(cfg: TrainConfig, total_steps: int):
@@ -327,6 +366,8 @@ def train(
             n_steps += 1
             for k, v in {"loss": loss, **parts}.items():
                 sums[k] = sums.get(k, 0.0) + float(v.detach())
+            if step % TRIM_EVERY_STEPS == 0:
+                release_freed_memory()
             bar.update(1)
             bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
         bar.close()
@@ -337,9 +378,11 @@ def train(
         if not main:
             continue
         val = evaluate(model, val_ds, batch_size=cfg.batch_size, progress=progress)
+        release_freed_memory()
         cpu_hours = (cpu_prev + _cpu_seconds() - cpu0) / 3600
         row = {"epoch": epoch + 1, "step": step, "lr": sched.get_last_lr()[0], "epoch_s": time.time() - t0,
-               "cpu_hours": cpu_hours, **{f"train_{k}": v / max(1, n_steps) for k, v in sums.items()},
+               "cpu_hours": cpu_hours, "rss_gb": resident_memory_gb(),
+               **{f"train_{k}": v / max(1, n_steps) for k, v in sums.items()},
                **{f"val_{k}": v for k, v in val.items()}}
         history.append(row)
         is_best = val["score"] < best

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import sys
 
 import pytest
 import torch
@@ -16,6 +17,8 @@ def test_both_stages_run(tiny_root, tiny_config, tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "cp" / "metrics.csv")))
     assert [int(r["epoch"]) for r in rows] == [1, 2]
     assert all(float(r["train_loss"]) > 0 for r in rows)
+    if sys.platform.startswith("linux"):  # resident memory per epoch, to watch a long run's growth
+        assert all(0.1 < float(r["rss_gb"]) < 64 for r in rows)
     assert any((tmp_path / "cp" / "tb").iterdir())
     ckpt = load_checkpoint(best, kind="covispose")  # weights_only=True inside
     assert ckpt["epoch"] in (1, 2) and "val" in ckpt
@@ -148,3 +151,19 @@ def test_training_attention_uses_the_math_kernel_on_cpu_with_the_same_gradients(
     assert ref.keys() == got.keys()
     for n in ref:
         torch.testing.assert_close(got[n], ref[n], rtol=1e-3, atol=1e-5, msg=n)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="malloc_trim and /proc/self/statm are Linux's")
+def test_release_freed_memory_hands_heap_holes_back():
+    # 100 kB buffers interleaved with 20 kB ones that stay alive: freeing the former leaves holes
+    # in the middle of the heap, which glibc keeps (resident) until malloc_trim hands them back.
+    big, small = [], []
+    for _ in range(2000):
+        big.append(b"x" * 100_000)
+        small.append(b"y" * 20_000)
+    del big
+    held = loop_mod.resident_memory_gb()
+    assert loop_mod.release_freed_memory()
+    after = loop_mod.resident_memory_gb()
+    assert held - after > 0.1, (held, after)  # ~0.19 GiB were freed
+    assert len(small) == 2000
