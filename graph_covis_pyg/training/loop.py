@@ -4,7 +4,8 @@ Run folder (``--out``), written by rank 0 only:
 
 * ``last.pt``: everything needed to resume, written atomically after every epoch;
 * ``best.pt``: the checkpoint with the lowest validation ``score`` so far;
-* ``metrics.csv``: one row per epoch (train losses, validation metrics, CPU-hours);
+* ``metrics.csv``: one row per epoch (train losses, validation metrics, CPU-hours, resident
+  memory ``rss_gb``);
 * ``tb/``: the same as TensorBoard scalars; ``train_config.json``: the config.
 
 A killed run resumes with ``--resume`` from ``last.pt`` at the start of the next epoch. Because
