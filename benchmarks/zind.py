@@ -3,6 +3,7 @@ r"""``python -m benchmarks.zind``: the Graph-CoVis paper's tables on synthetic o
     python -m benchmarks.zind                          # synthetic test homes, shipped cpu weights
     python -m benchmarks.zind --zind-root ~/zind       # real ZInD (official test split)
     python -m benchmarks.zind --smoke                  # a few groups of a small dataset (CI)
+    python -m benchmarks.zind --seed 1 --homes 2400 --split val   # the training data's val homes
 
 What it does:
 
@@ -14,7 +15,9 @@ What it does:
    cached in ``benchmarks/data/<generator version>-s<seed>-h<homes>-w<width>-test`` and
    reused while ``benchmark_manifest.json`` there matches. With ``--zind-root``: ZInD's official
    test split when the partition file lists test tours that are on disk, else every space with
-   at least 3 panoramas of the tours found (e.g. the public sample tour).
+   at least 3 panoramas of the tours found (e.g. the public sample tour). ``--split val``
+   evaluates the val split instead (cached in ``...-val``), so that checkpoints can be compared
+   with this protocol, baselines included, before the test homes are looked at.
 2. **Groups.** A fixed seeded list of up to ``--groups-per-size`` distinct groups of 3, 4 and 5
    panoramas per size (:class:`~graph_covis_pyg.data.groups.GroupDataset` in eval mode).
 3. **Methods**, on the same groups: Graph-CoVis with origin selection
@@ -190,15 +193,18 @@ def _trained_on(path: Path, ckpt: dict[str, Any]) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
-def leakage_warning(trained_on: dict[str, Any] | None, seed: int, homes: int, version: str) -> str | None:
-    """Why the synthetic test split ``(seed, homes)`` may not be held out from a checkpoint's training data.
+def leakage_warning(
+    trained_on: dict[str, Any] | None, seed: int, homes: int, version: str, split: str = "test"
+) -> str | None:
+    """Why the synthetic ``split`` (test or val) of ``(seed, homes)`` may not be held out from a
+    checkpoint's training data.
 
     Home ``i`` of a seed is the same home whatever the number of homes, but the train / val /
     test partition depends on that number: the same seed with another ``homes`` can put this
-    test split's homes in the training split, unless that data was generated with
+    split's homes in the training split, unless that data was generated with
     ``partition_homes == homes`` (its extra homes are all train). Another seed (or generator
-    version) gives other homes. Returns ``None`` when the test split is held out or the checkpoint does not say what
-    it was trained on.
+    version) gives other homes. Returns ``None`` when the split is held out or the checkpoint
+    does not say what it was trained on.
     """
     syn = (trained_on or {}).get("synthetic")
     if not syn or syn.get("generator_version") != version or syn.get("seed") != seed:
@@ -206,7 +212,7 @@ def leakage_warning(trained_on: dict[str, Any] | None, seed: int, homes: int, ve
     partitioned = syn.get("partition_homes") or syn.get("homes")  # val/test drawn from these
     if partitioned != homes:
         return (f"it was trained on seed {seed} with {syn.get('homes')} homes partitioned as {partitioned}; "
-                f"the test split of {homes} homes is partitioned differently and may contain its training homes")
+                f"the {split} split of {homes} homes is partitioned differently and may contain its training homes")
     return None
 
 
@@ -221,51 +227,57 @@ def num_columns(info: dict[str, Any]) -> int:
 
 
 # ----------------------------------------------------------------------------
-# Synthetic test homes
+# Synthetic test (or val) homes
 # ----------------------------------------------------------------------------
-def synthetic_folder(data_dir: str | os.PathLike, seed: int, homes: int, width: int) -> Path:
-    """Cache folder of the synthetic test homes of ``(seed, homes, width)``."""
+#: Splits the benchmark evaluates: ``test`` for the tables, ``val`` to choose between models
+#: with the paper's protocol (origin selection, both baselines) without looking at the test homes.
+SPLITS = ("test", "val")
+
+
+def synthetic_folder(data_dir: str | os.PathLike, seed: int, homes: int, width: int, split: str = "test") -> Path:
+    """Cache folder of the synthetic ``split`` homes of ``(seed, homes, width)``."""
     from graph_covis_pyg.synthetic import GENERATOR_VERSION
 
-    return Path(data_dir) / f"{GENERATOR_VERSION}-s{seed}-h{homes}-w{width}-test"
+    return Path(data_dir) / f"{GENERATOR_VERSION}-s{seed}-h{homes}-w{width}-{split}"
 
 
-def _manifest_key(seed: int, homes: int, width: int) -> dict[str, Any]:
+def _manifest_key(seed: int, homes: int, width: int, split: str) -> dict[str, Any]:
     from graph_covis_pyg.synthetic import GENERATOR_VERSION
 
-    return {"generator_version": GENERATOR_VERSION, "seed": seed, "homes": homes, "width": width, "split": "test"}
+    return {"generator_version": GENERATOR_VERSION, "seed": seed, "homes": homes, "width": width, "split": split}
 
 
 _OURS = re.compile(r"[0-9]+|\.tmp-.*|zind_partition\.json|synthetic_manifest\.json|" + re.escape(BENCHMARK_MANIFEST))
 
 
-def synthetic_test_homes_ready(folder: Path, seed: int, homes: int, width: int) -> bool:
-    """Whether ``folder`` holds the complete test homes of ``(seed, homes, width)``."""
+def synthetic_homes_ready(folder: Path, seed: int, homes: int, width: int, split: str = "test") -> bool:
+    """Whether ``folder`` holds the complete ``split`` homes of ``(seed, homes, width)``."""
     try:
         manifest = json.loads((folder / BENCHMARK_MANIFEST).read_text())
     except (OSError, ValueError):
         return False
-    key = _manifest_key(seed, homes, width)
+    key = _manifest_key(seed, homes, width, split)
     if {k: manifest.get(k) for k in key} != key:
         return False
     return all((folder / t / "zind_data.json").is_file() for t in manifest.get("tours", []))
 
 
-def write_synthetic_test_homes(
-    folder: str | os.PathLike, seed: int, homes: int, width: int, progress: bool = True
+def write_synthetic_homes(
+    folder: str | os.PathLike, seed: int, homes: int, width: int, progress: bool = True, split: str = "test"
 ) -> list[str]:
-    """Render the test split of the synthetic dataset ``(seed, homes, width)`` into ``folder``.
+    """Render the ``split`` (``test`` or ``val``) of the synthetic dataset ``(seed, homes, width)``
+    into ``folder``.
 
     The tours are byte-identical to those ``generate_dataset(out, homes, seed, width)`` writes
     (each home is a pure function of ``(seed, index)``, the partition of ``(seed, homes)``); only
-    the test tours are rendered. ``zind_partition.json`` lists them as ``test`` and
+    the tours of ``split`` are rendered. ``zind_partition.json`` lists them under ``split`` and
     ``benchmark_manifest.json``, written last, marks the folder complete.
 
     Raises:
         BenchmarkError: ``folder`` holds files this function did not write.
 
     Returns:
-        The test tour ids.
+        The tour ids of ``split``.
     """
     from graph_covis_pyg.synthetic import generate_dataset, make_partition, tour_name
     from graph_covis_pyg.synthetic.writer import write_json_atomic
@@ -279,34 +291,36 @@ def write_synthetic_test_homes(
         for e in folder.iterdir():  # an incomplete or outdated earlier attempt
             shutil.rmtree(e) if e.is_dir() else e.unlink()
     folder.mkdir(parents=True, exist_ok=True)
-    test = make_partition([tour_name(i) for i in range(homes)], seed)["test"]
-    generate_dataset(folder, homes, seed, width, overwrite=True, progress=progress, splits=("test",))
-    write_json_atomic(folder / BENCHMARK_MANIFEST, {**_manifest_key(seed, homes, width), "tours": test})
-    return test
+    if split not in SPLITS:
+        raise BenchmarkError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
+    tours = make_partition([tour_name(i) for i in range(homes)], seed)[split]
+    generate_dataset(folder, homes, seed, width, overwrite=True, progress=progress, splits=(split,))
+    write_json_atomic(folder / BENCHMARK_MANIFEST, {**_manifest_key(seed, homes, width, split), "tours": tours})
+    return tours
 
 
-def prepare_synthetic(data_dir: Path, seed: int, homes: int, width: int, progress: bool) -> Path:
-    """The cached synthetic test homes, generated when missing or outdated."""
-    folder = synthetic_folder(data_dir, seed, homes, width)
-    if synthetic_test_homes_ready(folder, seed, homes, width):
-        log(f"reusing synthetic test homes in {folder}")
+def prepare_synthetic(data_dir: Path, seed: int, homes: int, width: int, progress: bool, split: str = "test") -> Path:
+    """The cached synthetic ``split`` homes, generated when missing or outdated."""
+    folder = synthetic_folder(data_dir, seed, homes, width, split)
+    if synthetic_homes_ready(folder, seed, homes, width, split):
+        log(f"reusing synthetic {split} homes in {folder}")
     else:
-        log(f"generating the synthetic test homes of (seed {seed}, {homes} homes, width {width}) into {folder}")
-        write_synthetic_test_homes(folder, seed, homes, width, progress)
+        log(f"generating the synthetic {split} homes of (seed {seed}, {homes} homes, width {width}) into {folder}")
+        write_synthetic_homes(folder, seed, homes, width, progress, split)
     return folder
 
 
 # ----------------------------------------------------------------------------
 # Spaces
 # ----------------------------------------------------------------------------
-def load_eval_spaces(root: Path, min_panos: int) -> tuple[list[Any], str]:
+def load_eval_spaces(root: Path, min_panos: int, split: str = "test") -> tuple[list[Any], str]:
     """Spaces to evaluate under a ZInD-format ``root``, and which set they are.
 
-    The official test split when ``zind_partition.json`` lists test tours present under
-    ``root``; else every space of every tour folder found (``"tours"``).
+    The official ``split`` (test or val) when ``zind_partition.json`` lists tours of it present
+    under ``root``; else every space of every tour folder found (``"tours"``).
 
     Returns:
-        ``(spaces, "test" | "tours")``.
+        ``(spaces, split | "tours")``.
     """
     from graph_covis_pyg.data.splits import PARTITION_FILE, load_split_spaces, load_tour_spaces
     from graph_covis_pyg.data.zind import ZindFormatError
@@ -317,11 +331,11 @@ def load_eval_spaces(root: Path, min_panos: int) -> tuple[list[Any], str]:
         if (root / PARTITION_FILE).is_file():
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
-                spaces = load_split_spaces(root, "test", min_panos=min_panos)
+                spaces = load_split_spaces(root, split, min_panos=min_panos)
             if spaces:
                 for w in caught:
                     log(f"note: {w.message}")
-                return spaces, "test"
+                return spaces, split
         spaces = load_tour_spaces(root, min_panos=min_panos)
     except (ZindFormatError, FileNotFoundError, ValueError) as exc:
         raise BenchmarkError(str(exc)) from exc
@@ -557,8 +571,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=DEFAULT_SEED,
                    help=f"synthetic dataset seed, also seeds the group draw (default: {DEFAULT_SEED})")
     p.add_argument("--homes", type=int,
-                   help=f"homes of the synthetic dataset whose test split is evaluated (default: {DEFAULT_HOMES}; "
+                   help=f"homes of the synthetic dataset whose split is evaluated (default: {DEFAULT_HOMES}; "
                         f"--smoke: {SMOKE_HOMES})")
+    p.add_argument("--split", choices=SPLITS, default="test",
+                   help="split evaluated (synthetic or ZInD): test (default, the tables) or val, to choose between "
+                        "checkpoints with the same protocol without looking at the test homes (e.g. the training "
+                        "data's val homes: --seed 1 --homes 2400 --split val)")
     p.add_argument("--width", type=int, help=f"synthetic panorama width in pixels, as the training data (default: {DEFAULT_WIDTH})")
     p.add_argument("--data-dir", type=Path, default=DEFAULT_DATA_DIR,
                    help="folder for the cached synthetic homes (default: benchmarks/data)")
@@ -659,26 +677,27 @@ def run(args: argparse.Namespace) -> int:
         from graph_covis_pyg.synthetic import GENERATOR_VERSION
 
         width = args.width or DEFAULT_WIDTH
-        root = prepare_synthetic(args.data_dir, args.seed, args.homes, width, progress)
-        spaces, split = load_eval_spaces(root, min(GROUP_SIZES))
-        desc = (f"synthetic homes ({GENERATOR_VERSION}), test split of seed {args.seed}, {args.homes} homes, "
+        root = prepare_synthetic(args.data_dir, args.seed, args.homes, width, progress, args.split)
+        spaces, split = load_eval_spaces(root, min(GROUP_SIZES), args.split)
+        desc = (f"synthetic homes ({GENERATOR_VERSION}), {args.split} split of seed {args.seed}, {args.homes} homes, "
                 f"{width}x{width // 2} px")
         config.update({"data": "synthetic", "generator_version": GENERATOR_VERSION, "homes": args.homes,
                        "width": width})
         for kind, i in info.items():
-            warning = leakage_warning(i["trained_on"], args.seed, args.homes, GENERATOR_VERSION)
+            warning = leakage_warning(i["trained_on"], args.seed, args.homes, GENERATOR_VERSION, args.split)
             if warning:
                 log(f"warning: {Path(i['path']).name}: {warning}")
                 config.setdefault("warnings", []).append(f"{kind}: {warning}")
     else:
         root = args.zind_root.resolve()
-        spaces, split = load_eval_spaces(root, min(GROUP_SIZES))
+        spaces, split = load_eval_spaces(root, min(GROUP_SIZES), args.split)
         tours = sorted({s.space_id.split("/")[0] for s in spaces})
-        if split == "test":
-            desc = f"ZInD test split under {root}"
+        if split == args.split:
+            desc = f"ZInD {split} split under {root}"
         else:
             desc = (f"every space with >= {min(GROUP_SIZES)} panoramas of the tour(s) {', '.join(tours)} under {root} "
-                    "(no test-split tour of zind_partition.json is there: these are not the paper's test groups)")
+                    f"(no {args.split}-split tour of zind_partition.json is there: these are not the paper's "
+                    f"{args.split} groups)")
         log(f"note: evaluating {desc}")
         config.update({"data": "zind", "tours": tours})
     if not spaces:

@@ -185,18 +185,36 @@ def test_user_errors_exit_2_with_one_line(tiny_checkpoints, tmp_path, capsys):
     assert not (tmp_path / "o").exists() and not (tmp_path / "d").exists()
 
 
-def test_test_homes_are_the_generators_test_tours(tmp_path):
+@pytest.mark.parametrize("split", ["test", "val"])
+def test_split_homes_are_the_generators_tours_of_that_split(tmp_path, split):
     from graph_covis_pyg.synthetic import generate_dataset
 
-    full = generate_dataset(tmp_path / "full", homes=4, seed=3, width=16, progress=False)
-    tours = zind.write_synthetic_test_homes(tmp_path / "test", seed=3, homes=4, width=16, progress=False)
-    assert tours == json.loads((full / "zind_partition.json").read_text())["test"]
+    full = generate_dataset(tmp_path / "full", homes=10, seed=3, width=16, progress=False)
+    tours = zind.write_synthetic_homes(tmp_path / split, seed=3, homes=10, width=16, progress=False, split=split)
+    partition = json.loads((full / "zind_partition.json").read_text())
+    assert tours == partition[split] and tours
+    assert sorted(p.name for p in (tmp_path / split).iterdir() if p.is_dir()) == sorted(tours)
     for t in tours:
-        cmp = filecmp.dircmp(full / t, tmp_path / "test" / t)
+        cmp = filecmp.dircmp(full / t, tmp_path / split / t)
         assert not cmp.left_only and not cmp.right_only and not cmp.diff_files
-        assert not filecmp.dircmp(full / t / "panos", tmp_path / "test" / t / "panos").diff_files
-    assert zind.synthetic_test_homes_ready(tmp_path / "test", 3, 4, 16)
-    assert not zind.synthetic_test_homes_ready(tmp_path / "test", 3, 5, 16)
+        assert not filecmp.dircmp(full / t / "panos", tmp_path / split / t / "panos").diff_files
+    assert zind.synthetic_homes_ready(tmp_path / split, 3, 10, 16, split)
+    assert not zind.synthetic_homes_ready(tmp_path / split, 3, 11, 16, split)
+    other = "val" if split == "test" else "test"
+    assert not zind.synthetic_homes_ready(tmp_path / split, 3, 10, 16, other)
+
+
+def test_val_split_run_evaluates_the_val_homes_and_says_so(tiny_checkpoints, tmp_path, capsys):
+    out, data = tmp_path / "out", tmp_path / "data"
+    assert zind.main(_args(tiny_checkpoints, out, data, "--split", "val", "--groups-per-size", "1")) == 0
+    assert "generating the synthetic val homes" in capsys.readouterr().out
+    res = json.loads((out / "results.json").read_text())
+    assert res["config"]["split"] == "val" and "val split of seed 0" in res["config"]["data_description"]
+    (folder,) = data.iterdir()
+    assert folder == zind.synthetic_folder(data, zind.DEFAULT_SEED, zind.SMOKE_HOMES, zind.DEFAULT_WIDTH, "val")
+    val = json.loads((folder / "zind_partition.json").read_text())["val"]
+    assert {r["space_id"].split("/")[0] for r in res["records"]} <= set(val)
+    assert "val split of seed 0" in (out / "results.md").read_text()
 
 
 def test_real_sample_tour(tiny_checkpoints, tmp_path, capsys):
@@ -227,6 +245,7 @@ def test_leakage_warning_only_for_the_same_seed_with_another_partition():
     more = {"synthetic": {**syn["synthetic"], "homes": 600, "partition_homes": 300}}
     assert zind.leakage_warning(more, 0, 300, "v") is None
     assert "partitioned as 300" in zind.leakage_warning(more, 0, 600, "v")
+    assert "the val split of 600 homes" in zind.leakage_warning(more, 0, 600, "v", "val")
 
 
 def test_smoke_warns_when_checkpoints_were_trained_on_this_seeds_other_partition(tmp_path, capsys):
