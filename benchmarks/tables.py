@@ -17,9 +17,14 @@ Tables (the paper's layout, Tables 1 and 2 and supplementary Table 1):
 * ``by_connectivity``: group size x connectivity % x method, the bucket being the number of
   connected pairs ``k`` of ``P = N (N - 1) / 2``, labelled ``floor(100 k / P) %`` as the paper
   labels them (66 % for 2 of 3 pairs, 83 % for 5 of 6).
+
+Beyond the paper, :func:`bootstrap_differences` says how far a difference between two methods
+is from noise: Graph-CoVis minus each baseline, per group size, with a bootstrap interval that
+resamples *homes* (groups of one home share its layout, so they are not independent).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
@@ -44,6 +49,9 @@ __all__ = [
     "build_tables",
     "format_table",
     "format_tables",
+    "Difference",
+    "bootstrap_differences",
+    "format_differences",
 ]
 
 #: Methods in the paper's row order, and their table labels.
@@ -354,6 +362,147 @@ def format_tables(tables: Mapping[str, Table], markdown: bool = False) -> str:
     legend = ("Best value of each column per cell in **bold** (lower is better)." if markdown
               else "* best value of the column in its cell (lower is better)")
     return f"{text}\n\n{legend}\n"
+
+
+# ----------------------------------------------------------------------------
+# How far from noise: differences between methods with a bootstrap interval over homes
+# ----------------------------------------------------------------------------
+#: Bootstrap resamples and interval level of :func:`bootstrap_differences`.
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_LEVEL = 0.95
+
+
+@dataclass
+class Difference:
+    """``stat(reference) - stat(baseline)`` of one metric on the groups of one size.
+
+    Attributes:
+        size: group size.
+        baseline: the method subtracted (one of :data:`METHODS`).
+        metric: ``"are_deg"`` or ``"ate_m"``; ``stat``: ``"mean"`` or ``"median"`` of the pooled
+            per-panorama errors (the tables' statistics).
+        value: the difference on the evaluated groups (negative: the reference is better).
+        low, high: the bootstrap percentile interval of the difference (level ``level``).
+        homes, groups: the resampling units (homes: the tour of each space) and the groups.
+    """
+
+    size: int
+    baseline: str
+    metric: str
+    stat: str
+    value: float
+    low: float
+    high: float
+    level: float
+    homes: int
+    groups: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _home(space_id: str) -> str:
+    return space_id.split("/")[0]
+
+
+def _weighted_stat(values: np.ndarray, unit: np.ndarray, counts: np.ndarray, stat: str) -> np.ndarray:
+    """``stat`` of ``values [P]`` repeated ``counts[r, unit[p]]`` times, for every resample ``r``.
+
+    The median is numpy's (mean of the two middle values of an even count), computed on the
+    sorted values with cumulative weights instead of materialising the repeats.
+    """
+    w = counts[:, unit].astype(np.float64)  # [R, P]
+    if stat == "mean":
+        return (w * values).sum(1) / w.sum(1)
+    order = np.argsort(values, kind="stable")
+    v, cw = values[order], np.cumsum(w[:, order], axis=1)
+    total = cw[:, -1]
+    lo = np.array([np.searchsorted(c, k, side="right") for c, k in zip(cw, (total - 1) // 2)])
+    hi = np.array([np.searchsorted(c, k, side="right") for c, k in zip(cw, total // 2)])
+    return 0.5 * (v[lo] + v[hi])
+
+
+def bootstrap_differences(
+    records: Sequence[Mapping[str, Any]],
+    reference: str = "graphcovis",
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    level: float = BOOTSTRAP_LEVEL,
+    seed: int = 0,
+) -> list[Difference]:
+    """``reference`` minus every other method, per group size, metric and statistic, with a
+    bootstrap interval over homes.
+
+    Each resample draws the homes of a size with replacement and pools the per-panorama errors
+    of all their groups, the same groups for both methods (a paired comparison). An interval
+    that contains 0 means the evaluated groups cannot tell the two methods apart on that measure.
+
+    Args:
+        records: :func:`make_record` dicts of every method on every group.
+        reference: the method compared (default Graph-CoVis).
+        resamples, level: bootstrap resamples and interval level.
+        seed: seeds the resampling (the result is a pure function of the arguments).
+
+    Returns:
+        :class:`Difference` rows, by size, then baseline, metric and statistic.
+    """
+    methods = check_same_groups(records)
+    if reference not in methods:
+        return []
+    rng = np.random.default_rng(seed)
+    by: dict[tuple[int, str], list[Mapping[str, Any]]] = defaultdict(list)
+    for r in records:
+        by[(r["size"], r["method"])].append(r)
+    out: list[Difference] = []
+    for n in sorted({r["size"] for r in records}):
+        groups = {m: sorted(by[(n, m)], key=_group_key) for m in methods}
+        homes = sorted({_home(r["space_id"]) for r in groups[reference]})
+        index = {h: i for i, h in enumerate(homes)}
+        counts = rng.multinomial(len(homes), np.full(len(homes), 1.0 / len(homes)), size=resamples)  # [R, H]
+        unit = np.concatenate([np.full(r["size"], index[_home(r["space_id"])]) for r in groups[reference]])
+        for base in (m for m in methods if m != reference):
+            for metric in METRICS:
+                a = np.concatenate([np.asarray(r[metric], dtype=np.float64) for r in groups[reference]])
+                b = np.concatenate([np.asarray(r[metric], dtype=np.float64) for r in groups[base]])
+                for stat in ("mean", "median"):
+                    f = np.mean if stat == "mean" else np.median
+                    diffs = _weighted_stat(a, unit, counts, stat) - _weighted_stat(b, unit, counts, stat)
+                    lo, hi = np.quantile(diffs, [(1 - level) / 2, (1 + level) / 2])
+                    out.append(Difference(n, base, metric, stat, float(f(a) - f(b)), float(lo), float(hi), level,
+                                          len(homes), len(groups[reference])))
+    return out
+
+
+def format_differences(rows: Sequence[Difference], reference: str = "graphcovis", markdown: bool = False) -> str:
+    """The differences as a table: one line per size and baseline, ``value [low, high]`` per
+    measure; a ``✓`` (markdown) or ``<`` marks an interval entirely below 0, ``✗`` / ``>``
+    entirely above."""
+    if not rows:
+        return ""
+    cols = [(m, s) for m in METRICS for s in ("mean", "median")]
+    level = rows[0].level
+    ref = METHOD_LABELS[reference]
+    title = f"{ref} minus each baseline ({100 * level:.0f}% bootstrap interval over homes; negative: {ref} lower)"
+    head = ["Group size", "Homes", "Groups", "Baseline",
+            *[f"{'ARE' if m == 'are_deg' else 'ATE'} {s} ({'°' if m == 'are_deg' else 'm'})" for m, s in cols]]
+    cell: dict[tuple, Difference] = {(d.size, d.baseline, d.metric, d.stat): d for d in rows}
+    body = []
+    for n, base in dict.fromkeys((d.size, d.baseline) for d in rows):
+        first = cell[(n, base, *cols[0])]
+        nums = []
+        for m, s in cols:
+            d = cell[(n, base, m, s)]
+            digits = 2 if m == "are_deg" else 3
+            mark = ("✓" if markdown else "<") if d.high < 0 else ("✗" if markdown else ">") if d.low > 0 else ""
+            nums.append(f"{d.value:+.{digits}f} [{d.low:+.{digits}f}, {d.high:+.{digits}f}]{mark}")
+        body.append([_size_name(n), str(first.homes), str(first.groups), METHOD_LABELS[base], *nums])
+    if markdown:
+        lines = [f"### {title}", "", "| " + " | ".join(head) + " |",
+                 "|" + "|".join(" --- " if i < 4 else " ---: " for i in range(len(head))) + "|"]
+        return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in body])
+    widths = [max(len(h), *(len(r[i]) for r in body)) for i, h in enumerate(head)]
+    fmt = lambda cells: "  ".join(c.rjust(w) if i >= 4 else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths)))  # noqa: E731
+    legend = "< interval below 0 (reference lower), > above 0 (baseline lower)"
+    return "\n".join([title, fmt(head), fmt(["-" * w for w in widths]), *map(fmt, body), legend])
 
 
 # ----------------------------------------------------------------------------

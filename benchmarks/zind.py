@@ -26,10 +26,13 @@ What it does:
    PGO (one :func:`~graph_covis_pyg.inference.covispose_pairs` call per group serves both).
 4. **Metrics**: per-panorama ATE (m) / ARE (°) after SE(2) alignment onto the ground-truth
    world poses (:func:`graph_covis_pyg.metrics.pose_errors`), tabulated by group size, by
-   fully / partially connected and by connectivity % (:mod:`benchmarks.tables`).
+   fully / partially connected and by connectivity % (:mod:`benchmarks.tables`); then
+   Graph-CoVis minus each baseline per size with a 95% bootstrap interval over homes
+   (:func:`~benchmarks.tables.bootstrap_differences`), which says which differences the groups
+   can resolve.
 5. **Output** in ``--out`` (default ``benchmarks/results/``): ``results.md``, ``figures/*.png``
    (error against connectivity %, top-down views of typical groups) and ``results.json`` (every
-   per-group record, the tables, the run's configuration with checkpoint sha256s). Everything is
+   per-group record, the tables, the differences, the run's configuration with checkpoint sha256s). Everything is
    written in a staging folder first and moved into place with ``results.json`` last, so an
    interrupted run never leaves a partial or mismatched ``results.json``.
 
@@ -54,7 +57,16 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from benchmarks.tables import METHOD_LABELS, METHODS, build_tables, connectivity_bucket, format_tables, make_record
+from benchmarks.tables import (
+    METHOD_LABELS,
+    METHODS,
+    bootstrap_differences,
+    build_tables,
+    connectivity_bucket,
+    format_differences,
+    format_tables,
+    make_record,
+)
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_CHECKPOINT_DIR = HERE / "checkpoints"
@@ -529,8 +541,11 @@ def publish(staging: Path, out: Path, last: str = "results.json") -> list[str]:
     return order
 
 
-def results_markdown(tables: dict[str, Any], config: dict[str, Any], figures: Sequence[str]) -> str:
-    """``results.md``: what was evaluated, the three tables, links to the figures."""
+def results_markdown(
+    tables: dict[str, Any], config: dict[str, Any], figures: Sequence[str], differences: Sequence[Any] = ()
+) -> str:
+    """``results.md``: what was evaluated, the three tables, Graph-CoVis minus each baseline
+    with its bootstrap interval, links to the figures."""
     ck = config["checkpoints"]
     lines = [
         "# Graph-CoVis benchmark", "",
@@ -546,9 +561,11 @@ def results_markdown(tables: dict[str, Any], config: dict[str, Any], figures: Se
         lines[-1] += "  "
         lines.append("Graph-CoVis poses: the average of the N origin hypotheses (`--origins average`), "
                      "not the paper's origin selection.")
-    lines += [
-        "", format_tables(tables, markdown=True), "",
-    ]
+    lines += ["", format_tables(tables, markdown=True), ""]
+    if differences:
+        lines += [format_differences(differences, markdown=True), "",
+                  "✓: the interval lies below 0 (Graph-CoVis lower), ✗: above 0; without a mark the groups "
+                  "cannot tell the two methods apart on that measure.", ""]
     lines += [f"![{Path(f).stem}]({f})" for f in figures]
     return "\n".join(lines) + "\n"
 
@@ -724,7 +741,8 @@ def run(args: argparse.Namespace) -> int:
             "not the paper's origin selection")
     records, results = evaluate(dataset, models, progress, origins=args.origins)
     tables = build_tables(records, paper=args.zind_root is not None)
-    print("\n" + format_tables(tables), flush=True)
+    differences = bootstrap_differences(records, seed=args.seed)
+    print("\n" + format_tables(tables) + "\n" + format_differences(differences) + "\n", flush=True)
 
     args.out.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(dir=args.out, prefix=".partial-"))
@@ -740,7 +758,7 @@ def run(args: argparse.Namespace) -> int:
             name = f"figures/typical_group_size{n}" + (f"_{rank[n]}" if QUALITATIVE_PER_SIZE > 1 else "") + ".png"
             plot_group(res, staging / name, f"group {res.index}, {res.space_id}: {n} panoramas")
             figures.append(name)
-        _write_text(staging / "results.md", results_markdown(tables, config, figures))
+        _write_text(staging / "results.md", results_markdown(tables, config, figures, differences))
         config["wall_time_s"] = round(time.time() - start, 1)
         payload = {
             "config": config,
@@ -749,6 +767,7 @@ def run(args: argparse.Namespace) -> int:
                        for r in results],
             "records": records,
             "tables": {k: t.to_dict() for k, t in tables.items()},
+            "differences": [d.to_dict() for d in differences],
             "figures": figures,
         }
         _write_text(staging / "results.json", json.dumps(payload, indent=1))

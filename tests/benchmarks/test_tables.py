@@ -17,12 +17,15 @@ from benchmarks.tables import (  # noqa: E402
     METHODS,
     PAPER,
     PAPER_SOURCE,
+    bootstrap_differences,
     build_tables,
     check_same_groups,
     connectivity_bucket,
+    format_differences,
     format_table,
     make_record,
 )
+from benchmarks.tables import _weighted_stat  # noqa: E402
 
 PAPER_TEX = REPO / "../shared/papers/graph-covis.tex"
 
@@ -176,3 +179,80 @@ def test_paper_numbers_match_the_tex():
             s = entry["stats"]
             six = tuple(s[m][k] for m in ("are_deg", "ate_m") for k in ("mean", "median", "std"))
             assert (key[-1], six) in tex_rows, key
+
+
+# ----------------------------------------------------------------------------
+# Bootstrap differences
+# ----------------------------------------------------------------------------
+def _homes_records(rng, homes=12, groups_per_home=3, n=3, shift=None):
+    """Groups of ``n`` in ``homes`` homes (``tour/space`` ids); every method's errors are random
+    unless ``shift`` is given: then Graph-CoVis = Greedy + shift and PGO = Greedy."""
+    recs, k = [], 0
+    for h in range(homes):
+        for g in range(groups_per_home):
+            base = (rng.uniform(0, 1, n).tolist(), rng.uniform(0, 10, n).tolist())
+            for m in METHODS:
+                if shift is None:
+                    ate, are = rng.uniform(0, 1, n).tolist(), rng.uniform(0, 10, n).tolist()
+                elif m == "graphcovis":
+                    ate, are = [v + shift for v in base[0]], [v + 10 * shift for v in base[1]]
+                else:
+                    ate, are = base
+                recs.append(make_record(m, k, f"{h:04d}/floor_01/room_{g}", [f"p{i}" for i in range(n)], True, 100.0,
+                                        ate, are))
+            k += 1
+    return recs
+
+
+@pytest.mark.parametrize("stat", ["mean", "median"])
+def test_weighted_stat_is_the_stat_of_the_repeated_values(stat):
+    rng = np.random.default_rng(1)
+    values = rng.normal(size=40)
+    unit = rng.integers(0, 7, size=40)
+    counts = rng.integers(0, 4, size=(25, 7))
+    counts[:, 0] += 1  # every resample holds values
+    got = _weighted_stat(values, unit, counts, stat)
+    f = np.mean if stat == "mean" else np.median
+    want = [f(np.repeat(values, c[unit])) for c in counts]  # odd and even totals both occur
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_a_constant_shift_is_found_exactly_and_outside_noise():
+    recs = _homes_records(np.random.default_rng(0), shift=-0.2)
+    rows = bootstrap_differences(recs, resamples=200)
+    assert {(d.size, d.baseline) for d in rows} == {(3, "greedy"), (3, "pgo")}
+    assert len(rows) == 2 * 2 * 2  # baselines x metrics x stats
+    for d in rows:
+        want = -0.2 if d.metric == "ate_m" else -2.0
+        # a shift of every error shifts the mean and the median by the same amount in every resample
+        assert d.value == pytest.approx(want) and d.low == pytest.approx(want) and d.high == pytest.approx(want)
+        assert d.homes == 12 and d.groups == 36
+    assert "✓" in format_differences(rows, markdown=True) and "✗" not in format_differences(rows, markdown=True)
+    rows_up = bootstrap_differences(_homes_records(np.random.default_rng(0), shift=+0.2), resamples=50)
+    assert all(d.low > 0 for d in rows_up) and ">" in format_differences(rows_up)
+
+
+def test_unrelated_errors_give_an_interval_around_the_observed_difference():
+    recs = _homes_records(np.random.default_rng(3), homes=30)
+    rows = bootstrap_differences(recs, resamples=500, seed=5)
+    for d in rows:
+        assert d.low <= d.value <= d.high and d.high - d.low > 0
+    assert any(d.low < 0 < d.high for d in rows)  # same distribution: mostly not told apart
+    again = bootstrap_differences(recs, resamples=500, seed=5)
+    assert [d.to_dict() for d in again] == [d.to_dict() for d in rows]  # a pure function of the seed
+
+
+def test_resampling_unit_is_the_home_not_the_group():
+    # Two homes: one where Graph-CoVis is far better, one far worse, each with many groups. Over
+    # groups the interval would be narrow; over homes a resample can hold either home only.
+    recs, k = [], 0
+    for h, delta in ((0, -5.0), (1, +5.0)):
+        for g in range(20):
+            for m in METHODS:
+                are = [10.0 + (delta if m == "graphcovis" else 0.0)] * 3
+                recs.append(make_record(m, k, f"{h:04d}/floor_01/room_{g}", ["a", "b", "c"], True, 100.0, [1.0] * 3, are))
+            k += 1
+    (d,) = [d for d in bootstrap_differences(recs, resamples=400) if
+            (d.baseline, d.metric, d.stat) == ("greedy", "are_deg", "mean")]
+    assert d.value == pytest.approx(0.0) and d.homes == 2
+    assert d.low == pytest.approx(-5.0) and d.high == pytest.approx(5.0)

@@ -73,6 +73,17 @@ def test_smoke_writes_tables_and_files(smoke):
     for r in res["records"]:
         assert len(r["ate_m"]) == len(r["are_deg"]) == len(r["pano_ids"]) == r["size"]
         assert {"space_id", "fully_connected", "connectivity_percent", "method"} <= r.keys()
+    # Graph-CoVis minus each baseline with its interval: printed, in results.md and results.json
+    assert "Graph-CoVis minus each baseline" in proc.stdout
+    assert "Graph-CoVis minus each baseline" in (out / "results.md").read_text()
+    diffs = res["differences"]
+    assert {(d["size"], d["baseline"]) for d in diffs} == {(n, b) for n in (3, 4, 5) for b in ("greedy", "pgo")}
+    stats = {(r["keys"][0], r["method"]): r["stats"] for r in res["tables"]["by_size"]["rows"]}
+    for d in diffs:
+        assert d["low"] <= d["high"]
+        name = SIZE_NAMES[d["size"]]
+        want = stats[(name, "graphcovis")][d["metric"]][d["stat"]] - stats[(name, d["baseline"])][d["metric"]][d["stat"]]
+        assert d["value"] == pytest.approx(want, abs=1e-9)  # the difference of the table's own numbers
     sha = res["config"]["checkpoints"]["graphcovis"]["sha256"]
     assert sha == zind.sha256(res["config"]["checkpoints"]["graphcovis"]["path"])
 
