@@ -459,10 +459,11 @@ def bootstrap_differences(
         index = {h: i for i, h in enumerate(homes)}
         counts = rng.multinomial(len(homes), np.full(len(homes), 1.0 / len(homes)), size=resamples)  # [R, H]
         unit = np.concatenate([np.full(r["size"], index[_home(r["space_id"])]) for r in groups[reference]])
+        errors = {(m, metric): np.concatenate([np.asarray(r[metric], dtype=np.float64) for r in groups[m]])
+                  for m in methods for metric in METRICS}  # [P] per-panorama errors, the same order
         for base in (m for m in methods if m != reference):
             for metric in METRICS:
-                a = np.concatenate([np.asarray(r[metric], dtype=np.float64) for r in groups[reference]])
-                b = np.concatenate([np.asarray(r[metric], dtype=np.float64) for r in groups[base]])
+                a, b = errors[(reference, metric)], errors[(base, metric)]
                 for stat in ("mean", "median"):
                     f = np.mean if stat == "mean" else np.median
                     diffs = _weighted_stat(a, unit, counts, stat) - _weighted_stat(b, unit, counts, stat)
@@ -500,9 +501,12 @@ def format_differences(rows: Sequence[Difference], reference: str = "graphcovis"
                  "|" + "|".join(" --- " if i < 4 else " ---: " for i in range(len(head))) + "|"]
         return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in body])
     widths = [max(len(h), *(len(r[i]) for r in body)) for i, h in enumerate(head)]
-    fmt = lambda cells: "  ".join(c.rjust(w) if i >= 4 else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths)))  # noqa: E731
+
+    def line(cells: Sequence[str]) -> str:
+        return "  ".join(c.rjust(w) if i >= 4 else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+
     legend = "< interval below 0 (reference lower), > above 0 (baseline lower)"
-    return "\n".join([title, fmt(head), fmt(["-" * w for w in widths]), *map(fmt, body), legend])
+    return "\n".join([title, line(head), line(["-" * w for w in widths]), *map(line, body), legend])
 
 
 # ----------------------------------------------------------------------------

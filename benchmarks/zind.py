@@ -294,6 +294,8 @@ def write_synthetic_homes(
     from graph_covis_pyg.synthetic import generate_dataset, make_partition, tour_name
     from graph_covis_pyg.synthetic.writer import write_json_atomic
 
+    if split not in SPLITS:
+        raise BenchmarkError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
     folder = Path(folder)
     if folder.is_dir():
         foreign = sorted(e.name for e in folder.iterdir() if not _OURS.fullmatch(e.name))
@@ -303,8 +305,6 @@ def write_synthetic_homes(
         for e in folder.iterdir():  # an incomplete or outdated earlier attempt
             shutil.rmtree(e) if e.is_dir() else e.unlink()
     folder.mkdir(parents=True, exist_ok=True)
-    if split not in SPLITS:
-        raise BenchmarkError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
     tours = make_partition([tour_name(i) for i in range(homes)], seed)[split]
     generate_dataset(folder, homes, seed, width, overwrite=True, progress=progress, splits=(split,))
     write_json_atomic(folder / BENCHMARK_MANIFEST, {**_manifest_key(seed, homes, width, split), "tours": tours})

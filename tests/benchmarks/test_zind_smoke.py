@@ -215,6 +215,14 @@ def test_split_homes_are_the_generators_tours_of_that_split(tmp_path, split):
     assert not zind.synthetic_homes_ready(tmp_path / split, 3, 10, 16, other)
 
 
+def test_an_unknown_split_is_refused_before_touching_the_folder(tmp_path):
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "0000").mkdir()  # an earlier attempt's tour, which a rewrite would remove
+    with pytest.raises(zind.BenchmarkError, match="split must be one of test, val"):
+        zind.write_synthetic_homes(tmp_path / "d", seed=3, homes=10, width=16, progress=False, split="train")
+    assert (tmp_path / "d" / "0000").is_dir()
+
+
 def test_val_split_run_evaluates_the_val_homes_and_says_so(tiny_checkpoints, tmp_path, capsys):
     out, data = tmp_path / "out", tmp_path / "data"
     assert zind.main(_args(tiny_checkpoints, out, data, "--split", "val", "--groups-per-size", "1")) == 0
