@@ -5,7 +5,7 @@ Run folder (``--out``), written by rank 0 only:
 * ``last.pt``: everything needed to resume, written atomically after every epoch;
 * ``best.pt``: the checkpoint with the lowest validation ``score`` so far;
 * ``metrics.csv``: one row per epoch (train losses, validation metrics, CPU-hours, resident
-  memory ``rss_gb``);
+  memory after the epoch ``rss_gb`` and the process's peak so far ``peak_rss_gb``);
 * ``tb/``: the same as TensorBoard scalars; ``train_config.json``: the config.
 
 A killed run resumes with ``--resume`` from ``last.pt`` at the start of the next epoch. Because
@@ -193,6 +193,13 @@ def resident_memory_gb() -> float:
     except (OSError, ValueError, IndexError):
         return math.nan
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**30
+
+
+def peak_memory_gb() -> float:
+    """The most resident memory this process has held so far, GiB (``getrusage``'s ``ru_maxrss``:
+    KiB on Linux, bytes on macOS)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (2**30 if sys.platform == "darwin" else 2**20)
 
 
 def _lr_lambda(cfg: TrainConfig, total_steps: int):
@@ -383,6 +390,7 @@ def train(
         cpu_hours = (cpu_prev + _cpu_seconds() - cpu0) / 3600
         row = {"epoch": epoch + 1, "step": step, "lr": sched.get_last_lr()[0], "epoch_s": time.time() - t0,
                "cpu_hours": cpu_hours, "rss_gb": resident_memory_gb(),
+               "peak_rss_gb": peak_memory_gb(),
                **{f"train_{k}": v / max(1, n_steps) for k, v in sums.items()},
                **{f"val_{k}": v for k, v in val.items()}}
         history.append(row)

@@ -18,7 +18,7 @@ def test_both_stages_run(tiny_root, tiny_config, tmp_path):
     assert [int(r["epoch"]) for r in rows] == [1, 2]
     assert all(float(r["train_loss"]) > 0 for r in rows)
     if sys.platform.startswith("linux"):  # resident memory per epoch, to watch a long run's growth
-        assert all(0.1 < float(r["rss_gb"]) < 64 for r in rows)
+        assert all(0.1 < float(r["rss_gb"]) <= float(r["peak_rss_gb"]) < 64 for r in rows)
     assert any((tmp_path / "cp" / "tb").iterdir())
     ckpt = load_checkpoint(best, kind="covispose")  # weights_only=True inside
     assert ckpt["epoch"] in (1, 2) and "val" in ckpt
