@@ -416,9 +416,10 @@ def _weighted_stat(values: np.ndarray, unit: np.ndarray, counts: np.ndarray, sta
         return (w * values).sum(1) / w.sum(1)
     order = np.argsort(values, kind="stable")
     v, cw = values[order], np.cumsum(w[:, order], axis=1)
-    total = cw[:, -1]
-    lo = np.array([np.searchsorted(c, k, side="right") for c, k in zip(cw, (total - 1) // 2)])
-    hi = np.array([np.searchsorted(c, k, side="right") for c, k in zip(cw, total // 2)])
+    total = cw[:, -1:]
+    # The sorted repeats' element j is the first value whose cumulative weight exceeds j.
+    lo = (cw <= (total - 1) // 2).sum(1)
+    hi = (cw <= total // 2).sum(1)
     return 0.5 * (v[lo] + v[hi])
 
 

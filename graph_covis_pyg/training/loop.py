@@ -18,6 +18,7 @@ import csv
 import ctypes
 import ctypes.util
 import dataclasses
+import functools
 import io
 import json
 import math
@@ -160,7 +161,16 @@ def training_attention(device: torch.device):
 
 # Steps between two hand-backs of freed heap memory (see release_freed_memory).
 TRIM_EVERY_STEPS = 32
-_libc: Any = None  # the C library once loaded; False where it has no malloc_trim
+
+
+@functools.cache
+def _malloc_trim() -> Callable[[int], int] | None:
+    """glibc's ``malloc_trim``, or ``None`` off Linux or where the C library has none."""
+    name = ctypes.util.find_library("c") if sys.platform.startswith("linux") else None
+    try:
+        return getattr(ctypes.CDLL(name), "malloc_trim", None) if name else None
+    except OSError:
+        return None
 
 
 def release_freed_memory() -> bool:
@@ -172,14 +182,7 @@ def release_freed_memory() -> bool:
     live memory stayed near 1.3 GB. ``malloc_trim(0)`` returns the free pages of the heap without
     moving anything. Other platforms and C libraries: a no-op.
     """
-    global _libc
-    if _libc is None:
-        name = ctypes.util.find_library("c") if sys.platform.startswith("linux") else None
-        try:
-            _libc = ctypes.CDLL(name) if name else False
-        except OSError:
-            _libc = False
-    trim = getattr(_libc, "malloc_trim", None) if _libc else None
+    trim = _malloc_trim()
     if trim is None:
         return False
     trim(0)
