@@ -21,6 +21,8 @@ Tables (the paper's layout, Tables 1 and 2 and supplementary Table 1):
 Beyond the paper, :func:`bootstrap_differences` says how far a difference between two methods
 is from noise: Graph-CoVis minus each baseline, per group size, with a bootstrap interval that
 resamples *homes* (groups of one home share its layout, so they are not independent).
+:func:`compare_runs` does the same for two runs of the benchmark on the same groups (e.g. two
+checkpoint pairs), method by method; ``python -m benchmarks.compare`` prints it.
 """
 from __future__ import annotations
 
@@ -51,6 +53,7 @@ __all__ = [
     "format_tables",
     "Difference",
     "bootstrap_differences",
+    "compare_runs",
     "format_differences",
 ]
 
@@ -423,6 +426,48 @@ def _weighted_stat(values: np.ndarray, unit: np.ndarray, counts: np.ndarray, sta
     return 0.5 * (v[lo] + v[hi])
 
 
+def _paired_bootstrap(
+    pairs: Sequence[tuple[int, str, Sequence[Mapping[str, Any]], Sequence[Mapping[str, Any]]]],
+    resamples: int,
+    level: float,
+    seed: int,
+) -> list[Difference]:
+    """The bootstrap behind :func:`bootstrap_differences` and :func:`compare_runs`.
+
+    ``pairs`` holds ``(size, label, a, b)``: records ``a`` and ``b`` of the same groups of one
+    size (in the same order after sorting by group). One resampling of homes per size is shared
+    by all the pairs of that size, so the rows of one size are drawn from the same resamples.
+    """
+    rng = np.random.default_rng(seed)
+    out: list[Difference] = []
+    for n in dict.fromkeys(size for size, *_ in pairs):
+        of_size = [(label, sorted(a, key=_group_key), sorted(b, key=_group_key)) for size, label, a, b in pairs
+                   if size == n]
+        first = of_size[0][1]
+        homes = sorted({_home(r["space_id"]) for r in first})
+        index = {h: i for i, h in enumerate(homes)}
+        counts = rng.multinomial(len(homes), np.full(len(homes), 1.0 / len(homes)), size=resamples)  # [R, H]
+        unit = np.concatenate([np.full(r["size"], index[_home(r["space_id"])]) for r in first])  # [P]
+        for label, a_recs, b_recs in of_size:
+            for metric in METRICS:
+                a = np.concatenate([np.asarray(r[metric], dtype=np.float64) for r in a_recs])  # [P]
+                b = np.concatenate([np.asarray(r[metric], dtype=np.float64) for r in b_recs])
+                for stat in ("mean", "median"):
+                    f = np.mean if stat == "mean" else np.median
+                    diffs = _weighted_stat(a, unit, counts, stat) - _weighted_stat(b, unit, counts, stat)
+                    lo, hi = np.quantile(diffs, [(1 - level) / 2, (1 + level) / 2])
+                    out.append(Difference(n, label, metric, stat, float(f(a) - f(b)), float(lo), float(hi), level,
+                                          len(homes), len(a_recs)))
+    return out
+
+
+def _by_size_and_method(records: Iterable[Mapping[str, Any]]) -> dict[tuple[int, str], list[Mapping[str, Any]]]:
+    by: dict[tuple[int, str], list[Mapping[str, Any]]] = defaultdict(list)
+    for r in records:
+        by[(r["size"], r["method"])].append(r)
+    return by
+
+
 def bootstrap_differences(
     records: Sequence[Mapping[str, Any]],
     reference: str = "graphcovis",
@@ -449,42 +494,76 @@ def bootstrap_differences(
     methods = check_same_groups(records)
     if reference not in methods:
         return []
-    rng = np.random.default_rng(seed)
-    by: dict[tuple[int, str], list[Mapping[str, Any]]] = defaultdict(list)
-    for r in records:
-        by[(r["size"], r["method"])].append(r)
-    out: list[Difference] = []
-    for n in sorted({r["size"] for r in records}):
-        groups = {m: sorted(by[(n, m)], key=_group_key) for m in methods}
-        homes = sorted({_home(r["space_id"]) for r in groups[reference]})
-        index = {h: i for i, h in enumerate(homes)}
-        counts = rng.multinomial(len(homes), np.full(len(homes), 1.0 / len(homes)), size=resamples)  # [R, H]
-        unit = np.concatenate([np.full(r["size"], index[_home(r["space_id"])]) for r in groups[reference]])
-        errors = {(m, metric): np.concatenate([np.asarray(r[metric], dtype=np.float64) for r in groups[m]])
-                  for m in methods for metric in METRICS}  # [P] per-panorama errors, the same order
-        for base in (m for m in methods if m != reference):
-            for metric in METRICS:
-                a, b = errors[(reference, metric)], errors[(base, metric)]
-                for stat in ("mean", "median"):
-                    f = np.mean if stat == "mean" else np.median
-                    diffs = _weighted_stat(a, unit, counts, stat) - _weighted_stat(b, unit, counts, stat)
-                    lo, hi = np.quantile(diffs, [(1 - level) / 2, (1 + level) / 2])
-                    out.append(Difference(n, base, metric, stat, float(f(a) - f(b)), float(lo), float(hi), level,
-                                          len(homes), len(groups[reference])))
-    return out
+    by = _by_size_and_method(records)
+    pairs = [(n, base, by[(n, reference)], by[(n, base)])
+             for n in sorted({r["size"] for r in records}) for base in methods if base != reference]
+    return _paired_bootstrap(pairs, resamples, level, seed)
 
 
-def format_differences(rows: Sequence[Difference], reference: str = "graphcovis", markdown: bool = False) -> str:
+def compare_runs(
+    before: Sequence[Mapping[str, Any]],
+    after: Sequence[Mapping[str, Any]],
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    level: float = BOOTSTRAP_LEVEL,
+    seed: int = 0,
+) -> list[Difference]:
+    """Each method's ``after`` minus its ``before`` on the same groups, with a bootstrap interval
+    over homes: two benchmark runs (e.g. two checkpoint pairs) compared method by method.
+
+    The rows are :class:`Difference` rows whose ``baseline`` names the method compared with
+    itself; a negative value means the ``after`` run has the lower error. Resampling is as in
+    :func:`bootstrap_differences` (paired: the same homes and groups in both runs).
+
+    Args:
+        before, after: :func:`make_record` dicts of the two runs, each evaluated exactly once on
+            the same groups by every method present in both.
+        resamples, level, seed: as in :func:`bootstrap_differences`.
+
+    Raises:
+        ValueError: the runs share no method, or were evaluated on different groups (the
+            message names a group).
+    """
+    m_before, m_after = check_same_groups(before), check_same_groups(after)
+    methods = [m for m in m_before if m in m_after]
+    if not methods:
+        raise ValueError(f"the runs share no method (before: {m_before}, after: {m_after})")
+    a_keys = {_group_key(r) for r in after if r["method"] == methods[0]}
+    b_keys = {_group_key(r) for r in before if r["method"] == methods[0]}
+    if a_keys != b_keys:
+        diff = sorted(a_keys ^ b_keys)[0]
+        raise ValueError(f"the runs were evaluated on different groups, e.g. group {diff[0]} ({diff[2]}, "
+                         f"{', '.join(diff[3])})")
+    by_b, by_a = _by_size_and_method(before), _by_size_and_method(after)
+    pairs = [(n, m, by_a[(n, m)], by_b[(n, m)]) for n in sorted({k[1] for k in a_keys}) for m in methods]
+    return _paired_bootstrap(pairs, resamples, level, seed)
+
+
+def format_differences(
+    rows: Sequence[Difference],
+    reference: str = "graphcovis",
+    markdown: bool = False,
+    runs: tuple[str, str] | None = None,
+) -> str:
     """The differences as a table: one line per size and baseline, ``value [low, high]`` per
     measure; a ``✓`` (markdown) or ``<`` marks an interval entirely below 0, ``✗`` / ``>``
-    entirely above."""
+    entirely above.
+
+    ``runs=(before, after)`` formats :func:`compare_runs` rows instead: one line per size and
+    method, titled ``after minus before`` with the two runs' names.
+    """
     if not rows:
         return ""
     cols = [(m, s) for m in METRICS for s in ("mean", "median")]
     level = rows[0].level
-    ref = METHOD_LABELS[reference]
-    title = f"{ref} minus each baseline ({100 * level:.0f}% bootstrap interval over homes; negative: {ref} lower)"
-    head = ["Group size", "Homes", "Groups", "Baseline",
+    interval = f"{100 * level:.0f}% bootstrap interval over homes"
+    if runs is None:
+        ref = METHOD_LABELS[reference]
+        title = f"{ref} minus each baseline ({interval}; negative: {ref} lower)"
+        column, lower, higher = "Baseline", "reference lower", "baseline lower"
+    else:
+        title = f"{runs[1]} minus {runs[0]}, each method ({interval}; negative: {runs[1]} lower)"
+        column, lower, higher = "Method", f"{runs[1]} lower", f"{runs[0]} lower"
+    head = ["Group size", "Homes", "Groups", column,
             *[f"{'ARE' if m == 'are_deg' else 'ATE'} {s} ({'°' if m == 'are_deg' else 'm'})" for m, s in cols]]
     cell: dict[tuple, Difference] = {(d.size, d.baseline, d.metric, d.stat): d for d in rows}
     body = []
@@ -506,7 +585,7 @@ def format_differences(rows: Sequence[Difference], reference: str = "graphcovis"
     def line(cells: Sequence[str]) -> str:
         return "  ".join(c.rjust(w) if i >= 4 else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths)))
 
-    legend = "< interval below 0 (reference lower), > above 0 (baseline lower)"
+    legend = f"< interval below 0 ({lower}), > above 0 ({higher})"
     return "\n".join([title, line(head), line(["-" * w for w in widths]), *map(line, body), legend])
 
 

@@ -20,6 +20,7 @@ from benchmarks.tables import (  # noqa: E402
     bootstrap_differences,
     build_tables,
     check_same_groups,
+    compare_runs,
     connectivity_bucket,
     format_differences,
     format_table,
@@ -256,3 +257,48 @@ def test_resampling_unit_is_the_home_not_the_group():
             (d.baseline, d.metric, d.stat) == ("greedy", "are_deg", "mean")]
     assert d.value == pytest.approx(0.0) and d.homes == 2
     assert d.low == pytest.approx(-5.0) and d.high == pytest.approx(5.0)
+
+
+# ----------------------------------------------------------------------------
+# Two runs compared (compare_runs)
+# ----------------------------------------------------------------------------
+def _with(recs, method, shift):
+    """``recs`` with ``method``'s errors shifted by ``shift`` (ATE) and ``10 * shift`` (ARE)."""
+    return [dict(r, ate_m=[v + shift for v in r["ate_m"]], are_deg=[v + 10 * shift for v in r["are_deg"]])
+            if r["method"] == method else r for r in recs]
+
+
+def test_compare_runs_finds_the_changed_method_and_only_it():
+    before = _homes_records(np.random.default_rng(4))
+    after = _with(before, "graphcovis", -0.1)
+    rows = compare_runs(before, after, resamples=100)
+    assert {(d.size, d.baseline) for d in rows} == {(3, m) for m in METHODS}
+    for d in rows:
+        want = 0.0 if d.baseline != "graphcovis" else (-0.1 if d.metric == "ate_m" else -1.0)
+        assert d.value == pytest.approx(want) and d.low == pytest.approx(want) and d.high == pytest.approx(want)
+        assert d.homes == 12 and d.groups == 36
+    text = format_differences(rows, runs=("shipped", "candidate"))
+    assert "candidate minus shipped" in text and "Method" in text and "Baseline" not in text
+    assert "(candidate lower)" in text
+
+
+def test_compare_runs_is_the_same_bootstrap_as_between_methods():
+    # Greedy's errors of two runs compared across runs must give exactly what comparing two
+    # methods of one run gives when those are the same error lists: same homes, same resamples.
+    rng = np.random.default_rng(8)
+    one = [r for r in _homes_records(rng, homes=20) if r["method"] in ("greedy", "graphcovis")]
+    before = [r for r in one if r["method"] == "greedy"]
+    after = [dict(r, method="greedy") for r in one if r["method"] == "graphcovis"]
+    across = compare_runs(before, after, resamples=300, seed=3)
+    within = bootstrap_differences(one, resamples=300, seed=3)
+    assert [d.to_dict() for d in across] == [d.to_dict() for d in within]
+    assert any(d.high - d.low > 0.1 for d in across)  # random errors: real intervals, not zero-width
+
+
+def test_compare_runs_refuses_different_groups_or_no_shared_method():
+    before = _homes_records(np.random.default_rng(0))
+    after = [dict(r, pano_ids=["x", "y", "z"]) if r["group"] == 5 else r for r in before]
+    with pytest.raises(ValueError, match="different groups, e.g. group 5"):
+        compare_runs(before, after)
+    with pytest.raises(ValueError, match="share no method"):
+        compare_runs([r for r in before if r["method"] == "greedy"], [r for r in before if r["method"] == "pgo"])
