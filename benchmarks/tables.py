@@ -373,6 +373,8 @@ def format_tables(tables: Mapping[str, Table], markdown: bool = False) -> str:
 #: Bootstrap resamples and interval level of :func:`bootstrap_differences`.
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_LEVEL = 0.95
+#: Fewest homes for which an interval over homes is reported (one home has no spread to resample).
+MIN_BOOTSTRAP_HOMES = 2
 
 
 @dataclass
@@ -385,7 +387,9 @@ class Difference:
         metric: ``"are_deg"`` or ``"ate_m"``; ``stat``: ``"mean"`` or ``"median"`` of the pooled
             per-panorama errors (the tables' statistics).
         value: the difference on the evaluated groups (negative: the reference is better).
-        low, high: the bootstrap percentile interval of the difference (level ``level``).
+        low, high: the bootstrap percentile interval of the difference (level ``level``);
+            ``None`` when the groups come from fewer than :data:`MIN_BOOTSTRAP_HOMES` homes
+            (resampling one home gives the same value every time: no interval exists).
         homes, groups: the resampling units (homes: the tour of each space) and the groups.
     """
 
@@ -394,8 +398,8 @@ class Difference:
     metric: str
     stat: str
     value: float
-    low: float
-    high: float
+    low: float | None
+    high: float | None
     level: float
     homes: int
     groups: int
@@ -454,9 +458,11 @@ def _paired_bootstrap(
                 b = np.concatenate([np.asarray(r[metric], dtype=np.float64) for r in b_recs])
                 for stat in ("mean", "median"):
                     f = np.mean if stat == "mean" else np.median
-                    diffs = _weighted_stat(a, unit, counts, stat) - _weighted_stat(b, unit, counts, stat)
-                    lo, hi = np.quantile(diffs, [(1 - level) / 2, (1 + level) / 2])
-                    out.append(Difference(n, label, metric, stat, float(f(a) - f(b)), float(lo), float(hi), level,
+                    lo = hi = None
+                    if len(homes) >= MIN_BOOTSTRAP_HOMES:
+                        diffs = _weighted_stat(a, unit, counts, stat) - _weighted_stat(b, unit, counts, stat)
+                        lo, hi = (float(q) for q in np.quantile(diffs, [(1 - level) / 2, (1 + level) / 2]))
+                    out.append(Difference(n, label, metric, stat, float(f(a) - f(b)), lo, hi, level,
                                           len(homes), len(a_recs)))
     return out
 
@@ -573,6 +579,9 @@ def format_differences(
         for m, s in cols:
             d = cell[(n, base, m, s)]
             digits = 2 if m == "are_deg" else 3
+            if d.low is None or d.high is None:
+                nums.append(f"{d.value:+.{digits}f} [n/a]")
+                continue
             mark = ("✓" if markdown else "<") if d.high < 0 else ("✗" if markdown else ">") if d.low > 0 else ""
             nums.append(f"{d.value:+.{digits}f} [{d.low:+.{digits}f}, {d.high:+.{digits}f}]{mark}")
         body.append([_size_name(n), str(first.homes), str(first.groups), METHOD_LABELS[base], *nums])
@@ -586,6 +595,8 @@ def format_differences(
         return "  ".join(c.rjust(w) if i >= 4 else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths)))
 
     legend = f"< interval below 0 ({lower}), > above 0 ({higher})"
+    if any(d.low is None for d in rows):
+        legend += f"; n/a: fewer than {MIN_BOOTSTRAP_HOMES} homes, no interval over homes"
     return "\n".join([title, line(head), line(["-" * w for w in widths]), *map(line, body), legend])
 
 

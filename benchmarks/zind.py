@@ -565,7 +565,9 @@ def results_markdown(
     if differences:
         lines += [format_differences(differences, markdown=True), "",
                   "✓: the interval lies below 0 (Graph-CoVis lower), ✗: above 0; without a mark the groups "
-                  "cannot tell the two methods apart on that measure.", ""]
+                  "cannot tell the two methods apart on that measure."
+                  + (" n/a: the groups of that size come from one home (e.g. the public sample tour), so there is "
+                     "no interval over homes." if any(d.low is None for d in differences) else ""), ""]
     lines += [f"![{Path(f).stem}]({f})" for f in figures]
     return "\n".join(lines) + "\n"
 

@@ -302,3 +302,17 @@ def test_compare_runs_refuses_different_groups_or_no_shared_method():
         compare_runs(before, after)
     with pytest.raises(ValueError, match="share no method"):
         compare_runs([r for r in before if r["method"] == "greedy"], [r for r in before if r["method"] == "pgo"])
+
+
+def test_one_home_has_no_interval_rather_than_a_zero_width_one():
+    # e.g. the public ZInD sample: every group of a size is in the same home, so resampling homes
+    # repeats the observed value; a zero-width interval would be marked as a clear difference.
+    recs = _homes_records(np.random.default_rng(2), homes=1, groups_per_home=30)
+    rows = bootstrap_differences(recs, resamples=100)
+    assert rows and all(d.low is None and d.high is None and d.homes == 1 for d in rows)
+    text, md = format_differences(rows), format_differences(rows, markdown=True)
+    assert "[n/a]" in text and "fewer than 2 homes" in text
+    body = text.splitlines()[3:-1]  # after title, header, rule; before the legend
+    assert body and not any(mark in line for line in body for mark in "<>") and "✓" not in md and "✗" not in md
+    two = bootstrap_differences(_homes_records(np.random.default_rng(2), homes=2, groups_per_home=15), resamples=100)
+    assert all(d.low is not None and d.low <= d.value <= d.high for d in two)

@@ -19,7 +19,7 @@ if str(REPO) not in sys.path:  # benchmarks/ is a repo-root folder, not an insta
     sys.path.insert(0, str(REPO))
 
 from benchmarks import zind  # noqa: E402
-from benchmarks.tables import METHOD_LABELS, METHODS, PAPER_SOURCE  # noqa: E402
+from benchmarks.tables import METHOD_LABELS, METHODS, MIN_BOOTSTRAP_HOMES, PAPER_SOURCE  # noqa: E402
 from graph_covis_pyg.metrics import pose_errors, summarize  # noqa: E402
 from graph_covis_pyg.testing import TINY_MODEL  # noqa: E402
 
@@ -80,7 +80,9 @@ def test_smoke_writes_tables_and_files(smoke):
     assert {(d["size"], d["baseline"]) for d in diffs} == {(n, b) for n in (3, 4, 5) for b in ("greedy", "pgo")}
     stats = {(r["keys"][0], r["method"]): r["stats"] for r in res["tables"]["by_size"]["rows"]}
     for d in diffs:
-        assert d["low"] <= d["high"]
+        # an interval over homes only where there are homes to resample (the smoke groups are few)
+        assert (d["low"] is None) == (d["high"] is None) == (d["homes"] < MIN_BOOTSTRAP_HOMES)
+        assert d["low"] is None or d["low"] <= d["high"]
         name = SIZE_NAMES[d["size"]]
         want = stats[(name, "graphcovis")][d["metric"]][d["stat"]] - stats[(name, d["baseline"])][d["metric"]][d["stat"]]
         assert d["value"] == pytest.approx(want, abs=1e-9)  # the difference of the table's own numbers
@@ -250,6 +252,9 @@ def test_real_sample_tour(tiny_checkpoints, tmp_path, capsys):
     rows = res["tables"]["by_size"]["rows"]
     assert {r["source"] for r in rows} == {"ours", PAPER_SOURCE}
     assert os.path.isfile(out / "results.md")
+    # one tour, one home: no interval over homes, rather than a zero-width one marked as a difference
+    assert res["differences"] and all(d["homes"] == 1 and d["low"] is None for d in res["differences"])
+    assert "[n/a]" in printed and "no interval over homes" in (out / "results.md").read_text()
 
 
 def test_leakage_warning_only_for_the_same_seed_with_another_partition():
