@@ -83,19 +83,38 @@ def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig) -> Gra
     A CoVisPose checkpoint gives ψ, the EFMs, the segment embeddings and the dense head
     (:meth:`GraphCoVis.from_covispose`; the node and pose modules start fresh). A Graph-CoVis
     checkpoint gives every weight, to train further (a new schedule on a trained model); its
-    model config must equal ``model_cfg``.
+    model config must equal ``model_cfg`` but for the loss weights (``loss.*``), which a new
+    schedule may change: the model returned carries ``model_cfg``.
 
     Raises:
-        ValueError: a Graph-CoVis checkpoint whose model config differs from ``model_cfg``.
+        ValueError: a Graph-CoVis checkpoint whose model config differs from ``model_cfg`` outside
+            ``loss`` (the message names the fields).
     """
     src = load_model(path)
     if isinstance(src, GraphCoVis):
-        if src.cfg.to_dict() != model_cfg.to_dict():
+        differ = [k for k, (a, b) in _flat_pairs(src.cfg.to_dict(), model_cfg.to_dict()).items()
+                  if a != b and not k.startswith("loss.")]
+        if differ:
             raise ValueError(
                 f"{path}: init_from: this Graph-CoVis checkpoint's model_config differs from the "
-                f"training config's; train with the same preset and model_overrides")
-        return src.train()
+                f"training config's in {', '.join(differ)}; train with the same preset and "
+                f"model_overrides (only loss.* may change)")
+        model = GraphCoVis(model_cfg)
+        model.load_state_dict(src.state_dict())
+        return model.train()
     return GraphCoVis.from_covispose(src, model_cfg)  # load_model gives only the two kinds
+
+
+def _flat_pairs(a: dict, b: dict, prefix: str = "") -> dict[str, tuple]:
+    """``{"dotted.key": (a's value, b's value)}`` over the keys of both nested dicts (``None`` where one lacks it)."""
+    out: dict[str, tuple] = {}
+    for k in sorted(set(a) | set(b)):
+        x, y = a.get(k), b.get(k)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out.update(_flat_pairs(x, y, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = (x, y)
+    return out
 
 
 def validation_dataset(cfg: TrainConfig, data_root: str | os.PathLike, cache: ImageCache | None = None) -> GroupDataset:

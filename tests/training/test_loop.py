@@ -115,8 +115,14 @@ def test_init_from_a_graphcovis_checkpoint_continues_its_weights(tiny_root, tiny
     moved = max(float((p2[n] - p1[n]).detach().abs().max()) for n in pose_w)
     assert 0 < moved < 0.05 * max(float(p1[n].detach().abs().max()) for n in pose_w)
     other = tiny_config("graphcovis", init_from=str(g1), model_overrides=dict(cfg.model_overrides, num_layers=2))
-    with pytest.raises(ValueError, match="model_config differs"):
+    with pytest.raises(ValueError, match="model_config differs .* in num_layers;"):
         loop_mod.init_graphcovis(g1, other.model_config())
+    # a new schedule may change the loss weights: same weights, the new loss config
+    reweighted = tiny_config("graphcovis", init_from=str(g1), model_overrides=dict(cfg.model_overrides, loss={"beta_nt": 0.1}))
+    start2 = loop_mod.init_graphcovis(g1, reweighted.model_config())
+    assert start2.cfg.loss.beta_nt == 0.1 and first.cfg.loss.beta_nt == 1.0
+    for (n, a), (_, b) in zip(start2.state_dict().items(), first.state_dict().items()):
+        assert torch.equal(a, b), n
 
 
 def test_training_attention_uses_the_math_kernel_on_cpu_with_the_same_gradients():
