@@ -92,8 +92,7 @@ def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig) -> Gra
     """
     src = load_model(path)
     if isinstance(src, GraphCoVis):
-        differ = [k for k, (a, b) in _flat_pairs(src.cfg.to_dict(), model_cfg.to_dict()).items()
-                  if a != b and not k.startswith("loss.")]
+        differ = [k for k in _differing_keys(src.cfg.to_dict(), model_cfg.to_dict()) if not k.startswith("loss.")]
         if differ:
             raise ValueError(
                 f"{path}: init_from: this Graph-CoVis checkpoint's model_config differs from the "
@@ -105,15 +104,15 @@ def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig) -> Gra
     return GraphCoVis.from_covispose(src, model_cfg)  # load_model gives only the two kinds
 
 
-def _flat_pairs(a: dict, b: dict, prefix: str = "") -> dict[str, tuple]:
-    """``{"dotted.key": (a's value, b's value)}`` over the keys of both nested dicts (``None`` where one lacks it)."""
-    out: dict[str, tuple] = {}
+def _differing_keys(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """The dotted keys (e.g. ``"loss.beta_nt"``) whose values differ between two nested dicts."""
+    out: list[str] = []
     for k in sorted(set(a) | set(b)):
         x, y = a.get(k), b.get(k)
         if isinstance(x, dict) and isinstance(y, dict):
-            out.update(_flat_pairs(x, y, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = (x, y)
+            out += _differing_keys(x, y, f"{prefix}{k}.")
+        elif x != y:
+            out.append(f"{prefix}{k}")
     return out
 
 
