@@ -2,14 +2,17 @@
 
 The recipe below is the one place that says how ``benchmarks/checkpoints/*_cpu.pt`` were made:
 the training data (``python -m datasets.synthetic``), then ``graph-covis train covispose``,
-then ``graph-covis train graphcovis --init-from`` the first stage's ``best.pt``, then a second
-Graph-CoVis schedule ``--init-from`` that stage's ``best.pt``, then ``graph-covis export`` of the
-last ``best.pt`` of each kind with its metadata. ``tests/benchmarks/test_retrain.py``
+then ``graph-covis train graphcovis --init-from`` the first stage's ``best.pt``, then three more
+Graph-CoVis schedules, each ``--init-from`` the previous stage's ``best.pt`` (the last two with the
+node loss's translation halves at a tenth), then ``graph-covis export`` of the last ``best.pt`` of
+each kind with its metadata. Every stage trains on twice the homes of :data:`TRAIN_DATA` with its
+val and test homes (``Stage.homes_factor``). ``tests/benchmarks/test_retrain.py``
 checks that the recipe's training configs equal the ones recorded in the shipped metadata.
 
 Every stage resumes: a run folder whose ``last.pt`` has all the stage's epochs is kept, one
 with an earlier ``last.pt`` continues with ``--resume``, so an interrupted ``--retrain`` picks up where it
-stopped. On the 2-core development machine the three stages took 2.6, 3.3 and 2.7 CPU-hours (4.7 wall-hours at 2 threads);
+stopped. On the 2-core development machine the five stages took 2.6, 4.2, 3.3, 3.0 and 2.6
+CPU-hours (8.6 wall-hours at 2 threads);
 the same seeds give the same data and draws, but a different thread count or CPU gives
 slightly different floating-point results, so retrained metrics match the shipped ones
 closely, not bit for bit.
@@ -79,11 +82,17 @@ def shipped_stages(recipe: Sequence[Stage]) -> dict[str, Stage]:
 RECIPE: tuple[Stage, ...] = (
     Stage("covispose", ("--epochs", "90", "--batch-size", "16",
                         "--set", "feature.image_height=64", "--set", "feature.num_columns=32",
-                        "--set", "loss.beta_t=0.2", "--set", "loss.beta_match=1")),
-    Stage("graphcovis", ("--init-from", "{runs}/covispose/best.pt", "--init-lr-scale", "0.1", "--epochs", "30")),
+                        "--set", "loss.beta_t=0.2", "--set", "loss.beta_match=1"), homes_factor=2),
+    Stage("graphcovis", ("--init-from", "{runs}/covispose/best.pt", "--init-lr-scale", "0.1", "--epochs", "30"), homes_factor=2),
     # a second Graph-CoVis schedule on the trained model, at a sixth of the peak rate
     Stage("graphcovis", ("--init-from", "{runs}/graphcovis/best.pt", "--init-lr-scale", "0.1", "--lr", "5e-5",
-                         "--epochs", "24"), name="graphcovis-more"),
+                         "--epochs", "24"), name="graphcovis-more", homes_factor=2),
+    # a third schedule with the node loss's translation halves at a tenth
+    Stage("graphcovis", ("--init-from", "{runs}/graphcovis-more/best.pt", "--init-lr-scale", "0.1", "--lr", "5e-5",
+                         "--epochs", "24", "--set", "loss.beta_nt=0.1"), name="graphcovis-nt01", homes_factor=2),
+    # the same schedule again from that model, still with the translation halves at a tenth
+    Stage("graphcovis", ("--init-from", "{runs}/graphcovis-nt01/best.pt", "--init-lr-scale", "0.1", "--lr", "5e-5",
+                         "--epochs", "24", "--set", "loss.beta_nt=0.1"), name="graphcovis-nt01b", homes_factor=2),
 )
 
 
