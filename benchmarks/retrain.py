@@ -77,6 +77,13 @@ def shipped_stages(recipe: Sequence[Stage]) -> dict[str, Stage]:
     return {stage.kind: stage for stage in recipe}
 
 
+def low_rate_schedule(prev: str, name: str, *flags: str) -> Stage:
+    """A further Graph-CoVis schedule ``--init-from`` run ``prev``'s ``best.pt``: 24 epochs at
+    ``--lr 5e-5`` (the copied pairwise parts at a tenth), on twice the training homes, plus ``flags``."""
+    return Stage("graphcovis", ("--init-from", f"{{runs}}/{prev}/best.pt", "--init-lr-scale", "0.1", "--lr", "5e-5",
+                                "--epochs", "24", *flags), name=name, homes_factor=2)
+
+
 #: The shipped ``cpu`` checkpoints' recipe. The ``--set`` flags repeat today's ``cpu`` preset
 #: values because the CoVisPose run was started with them (its recorded config holds them).
 RECIPE: tuple[Stage, ...] = (
@@ -85,14 +92,11 @@ RECIPE: tuple[Stage, ...] = (
                         "--set", "loss.beta_t=0.2", "--set", "loss.beta_match=1"), homes_factor=2),
     Stage("graphcovis", ("--init-from", "{runs}/covispose/best.pt", "--init-lr-scale", "0.1", "--epochs", "30"), homes_factor=2),
     # a second Graph-CoVis schedule on the trained model, at a sixth of the peak rate
-    Stage("graphcovis", ("--init-from", "{runs}/graphcovis/best.pt", "--init-lr-scale", "0.1", "--lr", "5e-5",
-                         "--epochs", "24"), name="graphcovis-more", homes_factor=2),
+    low_rate_schedule("graphcovis", "graphcovis-more"),
     # a third schedule with the node loss's translation halves at a tenth
-    Stage("graphcovis", ("--init-from", "{runs}/graphcovis-more/best.pt", "--init-lr-scale", "0.1", "--lr", "5e-5",
-                         "--epochs", "24", "--set", "loss.beta_nt=0.1"), name="graphcovis-nt01", homes_factor=2),
+    low_rate_schedule("graphcovis-more", "graphcovis-nt01", "--set", "loss.beta_nt=0.1"),
     # the same schedule again from that model, still with the translation halves at a tenth
-    Stage("graphcovis", ("--init-from", "{runs}/graphcovis-nt01/best.pt", "--init-lr-scale", "0.1", "--lr", "5e-5",
-                         "--epochs", "24", "--set", "loss.beta_nt=0.1"), name="graphcovis-nt01b", homes_factor=2),
+    low_rate_schedule("graphcovis-nt01", "graphcovis-nt01b", "--set", "loss.beta_nt=0.1"),
 )
 
 
