@@ -77,11 +77,11 @@ def shipped_stages(recipe: Sequence[Stage]) -> dict[str, Stage]:
     return {stage.kind: stage for stage in recipe}
 
 
-def low_rate_schedule(prev: str, name: str, *flags: str) -> Stage:
-    """A further Graph-CoVis schedule ``--init-from`` run ``prev``'s ``best.pt``: 24 epochs at
+def low_rate_schedule(prev: str, name: str, *flags: str, epochs: int = 24) -> Stage:
+    """A further Graph-CoVis schedule ``--init-from`` run ``prev``'s ``best.pt``: ``epochs`` epochs at
     ``--lr 5e-5`` (the copied pairwise parts at a tenth), on twice the training homes, plus ``flags``."""
     return Stage("graphcovis", ("--init-from", f"{{runs}}/{prev}/best.pt", "--init-lr-scale", "0.1", "--lr", "5e-5",
-                                "--epochs", "24", *flags), name=name, homes_factor=2)
+                                "--epochs", str(epochs), *flags), name=name, homes_factor=2)
 
 
 #: The shipped ``cpu`` checkpoints' recipe. The ``--set`` flags repeat today's ``cpu`` preset

@@ -129,3 +129,13 @@ def test_a_stage_with_more_homes_trains_and_exports_on_its_own_data(tmp_path):
     assert (syn["homes"], syn["partition_homes"]) == (20, 10)
     cp = json.loads(out["covispose"].with_suffix(".json").read_text())["data"]["synthetic"]
     assert cp["homes"] == 10 and "partition_homes" not in cp
+
+
+def test_low_rate_schedule_starts_from_the_previous_run_for_the_epochs_asked():
+    stage = rt.low_rate_schedule("a", "b", "--set", "loss.beta_r=1.0", epochs=12)
+    cfg = parse_train_config(stage.argv(Path("/data"), Path("/runs")))
+    assert (stage.run_name, stage.homes_factor) == ("b", 2)
+    assert cfg.init_from == str(Path("/runs/a/best.pt"))
+    assert cfg.epochs == 12 and cfg.lr == 5e-5
+    assert cfg.model_overrides == {"loss": {"beta_r": 1.0}}
+    assert parse_train_config(rt.low_rate_schedule("a", "b").argv(Path("/d"), Path("/r"))).epochs == 24
