@@ -11,8 +11,8 @@ checks that the recipe's training configs equal the ones recorded in the shipped
 
 Every stage resumes: a run folder whose ``last.pt`` has all the stage's epochs is kept, one
 with an earlier ``last.pt`` continues with ``--resume``, so an interrupted ``--retrain`` picks up where it
-stopped. On the 2-core development machine the five stages took 2.6, 4.2, 3.3, 3.0 and 2.6
-CPU-hours (8.6 wall-hours at 2 threads);
+stopped. On the 2-core development machine the nine stages took 2.6, 4.2, 3.3, 3.0, 2.6, 2.7,
+1.2, 2.6 and 1.2 CPU-hours (23.3 in all, 12.7 wall-hours at 2 threads);
 the same seeds give the same data and draws, but a different thread count or CPU gives
 slightly different floating-point results, so retrained metrics match the shipped ones
 closely, not bit for bit.
@@ -97,6 +97,13 @@ RECIPE: tuple[Stage, ...] = (
     low_rate_schedule("graphcovis-more", "graphcovis-nt01", "--set", "loss.beta_nt=0.1"),
     # the same schedule again from that model, still with the translation halves at a tenth
     low_rate_schedule("graphcovis-nt01", "graphcovis-nt01b", "--set", "loss.beta_nt=0.1"),
+    # once more with the relative node loss L_nr at half the node loss (paper: a tenth)
+    low_rate_schedule("graphcovis-nt01b", "graphcovis-br05", "--set", "loss.beta_nt=0.1", "--set", "loss.beta_r=0.5"),
+    # then with L_nr at the node loss's full weight, 12 epochs and then a full schedule
+    low_rate_schedule("graphcovis-br05", "graphcovis-br10", "--set", "loss.beta_nt=0.1", "--set", "loss.beta_r=1.0", epochs=12),
+    low_rate_schedule("graphcovis-br10", "graphcovis-br10b", "--set", "loss.beta_nt=0.1", "--set", "loss.beta_r=1.0"),
+    # and 12 epochs with L_nr at twice the node loss
+    low_rate_schedule("graphcovis-br10b", "graphcovis-br20", "--set", "loss.beta_nt=0.1", "--set", "loss.beta_r=2.0", epochs=12),
 )
 
 
