@@ -57,6 +57,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from benchmarks import retrain as rt
 from benchmarks.tables import (
     METHOD_LABELS,
     METHODS,
@@ -607,7 +608,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: benchmarks/results)")
     p.add_argument("--retrain", action="store_true",
                    help="first reproduce the shipped cpu checkpoints from scratch (benchmarks/retrain.py: "
-                        "training data, the ten `graph-covis train` stages, export; about 26.3 CPU-hours, resumable) "
+                        f"training data, the {len(rt.RECIPE)} `graph-covis train` stages, export; about 26.3 CPU-hours, resumable) "
                         "and evaluate those; with --smoke, tiny models in about a minute")
     p.add_argument("--retrain-dir", type=Path, default=DEFAULT_RETRAIN_DIR,
                    help="--retrain: training data, run folders and the exported checkpoints/ (default: benchmarks/retrain)")
@@ -646,8 +647,6 @@ def retrain_checkpoints(args: argparse.Namespace) -> Path:
     ``--smoke`` keeps the recipe's stages and flags but trains tiny models for two steps on a
     small dataset, to show the pipeline end to end in about a minute.
     """
-    from benchmarks import retrain as rt
-
     d = args.retrain_dir
     extra: list[str] = ["--no-progress"] if args.no_progress else []
     train_data = rt.TRAIN_DATA
