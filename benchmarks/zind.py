@@ -215,12 +215,15 @@ def leakage_warning(
     Home ``i`` of a seed is the same home whatever the number of homes, but the train / val /
     test partition depends on that number: the same seed with another ``homes`` can put this
     split's homes in the training split, unless that data was generated with
-    ``partition_homes == homes`` (its extra homes are all train). Another seed (or generator
-    version) gives other homes. Returns ``None`` when the split is held out or the checkpoint
-    does not say what it was trained on.
+    ``partition_homes == homes`` (its extra homes are all train). Another seed (or a generator
+    version with other homes, :func:`~graph_covis_pyg.synthetic.same_homes`) gives other homes.
+    Returns ``None`` when the split is held out or the checkpoint does not say what it was
+    trained on.
     """
+    from graph_covis_pyg.synthetic import same_homes
+
     syn = (trained_on or {}).get("synthetic")
-    if not syn or syn.get("generator_version") != version or syn.get("seed") != seed:
+    if not syn or not same_homes(syn.get("generator_version"), version) or syn.get("seed") != seed:
         return None
     partitioned = syn.get("partition_homes") or syn.get("homes")  # val/test drawn from these
     if partitioned != homes:

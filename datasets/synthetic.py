@@ -45,6 +45,10 @@ def _parser() -> argparse.ArgumentParser:
              "train (default: all homes)",
     )
     p.add_argument(
+        "--splits", nargs="+", choices=("train", "val", "test"), default=None,
+        help="write only these splits' homes, e.g. --splits val (default: all)",
+    )
+    p.add_argument(
         "--overwrite", action="store_true", help="replace the generator's earlier output in --out"
     )
     p.add_argument(
@@ -68,10 +72,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             workers=args.workers,
             overwrite=args.overwrite,
             partition_homes=args.partition_homes,
+            splits=args.splits,
         )
     except (ValueError, FileExistsError) as exc:
         parser.error(str(exc))
-    print(f"wrote {args.homes} homes to {out}", file=sys.stderr)
+    print(f"wrote {args.homes} homes{' (' + ', '.join(args.splits) + ' only)' if args.splits else ''} to {out}", file=sys.stderr)
     if args.stats:
         print(format_stats(dataset_stats(out)))
     return 0

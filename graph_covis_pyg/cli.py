@@ -156,6 +156,27 @@ def _run_export(args) -> int:
     return 0
 
 
+def _revalidate_parser(sub) -> None:
+    p = sub.add_parser("revalidate", help="recompute a shipped file's recorded validation metrics on another val split "
+                                          "(after the synthetic generator's output changed); the weights stay")
+    p.add_argument("checkpoint", help="e.g. benchmarks/checkpoints/graphcovis_cpu.pt (its .json is updated)")
+    p.add_argument("--data", required=True, help="data root whose val split is evaluated, e.g. `python -m "
+                                                 "datasets.synthetic --seed 1 --homes 2400 --width 256 --splits val --out DIR`")
+
+
+def _run_revalidate(args) -> int:
+    from .training.export import revalidate_checkpoint
+
+    try:
+        meta = revalidate_checkpoint(args.checkpoint, data_root=args.data)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+    before, v = meta["val_metrics_before"][-1]["val_metrics"], meta["val_metrics"]
+    print(f"{Path(args.checkpoint).with_suffix('.json')}: val rot {before['rot_err_mean_deg']:.5f} -> "
+          f"{v['rot_err_mean_deg']:.5f} deg, pos {before['pos_err_mean_m']:.5f} -> {v['pos_err_mean_m']:.5f} m (mean)")
+    return 0
+
+
 def _evaluate_parser(sub) -> None:
     p = sub.add_parser("evaluate", help="a checkpoint's validation metrics, on as many val groups as you like")
     p.add_argument("checkpoint", help="RUN/best.pt or a shipped file")
@@ -189,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     _train_parser(sub)
     _export_parser(sub)
+    _revalidate_parser(sub)
     _evaluate_parser(sub)
     try:
         from .predict_cli import add_predict_parser
@@ -204,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run_export(args)
         if args.command == "evaluate":
             return _run_evaluate(args)
+        if args.command == "revalidate":
+            return _run_revalidate(args)
         return args.func(args)
     except UsageError as exc:
         print(f"graph-covis {args.command}: error: {exc}", file=sys.stderr)

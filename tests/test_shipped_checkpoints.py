@@ -35,8 +35,11 @@ def test_shipped_checkpoint_reproduces_its_metadata(path, val_split):
 
     meta = json.loads(path.with_suffix(".json").read_text())
     assert path.stat().st_size <= 15 * 2**20, f"{path.name} is over 15 MB"
-    syn = meta["data"]["synthetic"]
-    assert syn["generator_version"] == GENERATOR_VERSION, "the generator changed since the export"
+    # the val split the recorded metrics were measured on (``val_data``, written by `graph-covis
+    # revalidate` after a generator change), else the training data's own val split
+    syn = meta.get("val_data", meta["data"])["synthetic"]
+    assert syn["generator_version"] == GENERATOR_VERSION, (
+        "the generator changed since the metrics were recorded: `graph-covis revalidate` the checkpoint")
     # with partition_homes, the val homes are those of the dataset of partition_homes homes
     root = val_split(syn["seed"], syn.get("partition_homes") or syn["homes"], syn["width"])
     val, _ = evaluate_checkpoint(path, root)

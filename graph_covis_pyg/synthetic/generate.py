@@ -36,8 +36,20 @@ from .render import RenderScene, build_scene, render_panorama, sample_home_style
 from .writer import TMP_PREFIX, encode_jpeg, pano_ids, write_json_atomic, write_tour
 
 #: Version of the generator's output; bump it whenever the output of a given seed changes
-#: (the benchmark keys its dataset cache on it).
-GENERATOR_VERSION = "synthetic-zind-1"
+#: (the benchmark keys its dataset cache on it). ``-2``: the textures' ``sin`` and gamma are
+#: computed in float64, so that a seed writes the same bytes on every CPU (``-1``'s float32
+#: kernels differed in a few pixels between AVX-512 and AVX2 machines); the homes are ``-1``'s.
+GENERATOR_VERSION = "synthetic-zind-2"
+#: Generator versions whose homes are the same for a seed (layouts, cameras, partition, labels),
+#: which differ only in the panoramas' pixels and hence in the JSON's image checksums.
+SAME_HOMES: tuple[frozenset[str], ...] = (frozenset({"synthetic-zind-1", "synthetic-zind-2"}),)
+
+
+def same_homes(version_a: str | None, version_b: str | None) -> bool:
+    """Whether two generator versions write the same homes for a seed (:data:`SAME_HOMES`)."""
+    if version_a is None or version_b is None:
+        return False
+    return version_a == version_b or any({version_a, version_b} <= family for family in SAME_HOMES)
 #: Name of the partition file (as in ZInD).
 PARTITION_FILE = "zind_partition.json"
 #: Name of the file recording how a dataset was generated.

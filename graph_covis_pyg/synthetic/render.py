@@ -271,6 +271,21 @@ def _frac(x: np.ndarray) -> np.ndarray:
     return x - np.floor(x)
 
 
+def _sin(x: np.ndarray) -> np.ndarray:
+    """``sin(x)`` computed in float64 and returned in ``x``'s float type (float32 stays float32).
+
+    numpy's float32 transcendental kernels (``sin``, ``power``) are SIMD code whose last bits
+    differ between CPUs (an AVX-512 machine takes other paths than an AVX2 one), so float32
+    textures rendered on two machines differed in a few pixels; float64 results rounded to float32
+    agree on every CPU (short of a float64 error landing on a float32 rounding boundary, ~1e-8 per
+    value), so a seed renders the same bytes everywhere. Every transcendental function of the
+    renderer goes through float64 this way (``tests/synthetic/test_render.py`` checks it).
+    """
+    x = np.asarray(x)
+    out = np.sin(x.astype(np.float64))
+    return out.astype(np.float32) if x.dtype == np.float32 else out
+
+
 def _wall_colour(scene: RenderScene, seg: np.ndarray, a: np.ndarray, z: np.ndarray) -> np.ndarray:
     """Colour ``[N, 3]`` of wall points on segments ``seg [N]`` at ``(a, z) [N]`` (metres)."""
     pattern = scene.wall_pattern[seg]
@@ -295,7 +310,7 @@ def _wall_colour(scene: RenderScene, seg: np.ndarray, a: np.ndarray, z: np.ndarr
         pw = period[sel] * np.float32(0.5)
         plank = np.floor(a[sel] / pw)
         mix[sel] = _frac(a[sel] / pw) < 0.06
-        grain = np.sin(np.float32(2 * np.pi) * (z[sel] * 2.5 + 0.4 * np.sin(a[sel] * 9.0)))
+        grain = _sin(np.float32(2 * np.pi) * (z[sel] * 2.5 + 0.4 * _sin(a[sel] * 9.0)))
         jitter[sel] = 0.2 * (_hash01(plank, plank, key[sel]) - 0.5) + 0.05 * grain
     sel = np.flatnonzero(pattern == _WAINSCOT)
     if len(sel):
@@ -313,7 +328,7 @@ def _wall_colour(scene: RenderScene, seg: np.ndarray, a: np.ndarray, z: np.ndarr
     f = scene.wall_blotch[seg]  # [N, 3, 3]
     phase = np.float32(2 * np.pi) * (a[:, None] * f[..., 0] + z[:, None] * f[..., 1]) + f[..., 2]
     amp = (scene.wall_blotch_amp[seg] / 3).astype(np.float32)
-    blotch = np.sin(phase.astype(np.float32)).sum(-1) * amp
+    blotch = _sin(phase.astype(np.float32)).sum(-1) * amp
     fine = _hash01(np.floor(a * 25), np.floor(z * 25), key) - np.float32(0.5)
     gain = 1 + blotch + jitter + np.float32(0.06) * fine
     return colour * gain[:, None]
@@ -391,7 +406,7 @@ def _floor_colour(scene: RenderScene, x: np.ndarray, y: np.ndarray) -> np.ndarra
         shifted = u / length + _hash01(row, row, key)
         board = np.floor(shifted)
         seam = (_frac(v / p) < 0.05) | (_frac(shifted) < 0.01)
-        grain = np.sin(np.float32(2 * np.pi) * (v * 14 + np.sin(u * 3.1 + board) * 0.8))
+        grain = _sin(np.float32(2 * np.pi) * (v * 14 + _sin(u * 3.1 + board) * 0.8))
         gain = 0.82 + 0.36 * _hash01(row, board, key + 1) + 0.05 * grain
         colour = base[None] * gain[:, None]
         colour[seam] = alt
@@ -404,13 +419,13 @@ def _floor_colour(scene: RenderScene, x: np.ndarray, y: np.ndarray) -> np.ndarra
     else:
         gain = 1.0 + 0.1 * (_hash01(np.floor(u * 40), np.floor(v * 40), key) - 0.5)
         colour = base[None] * gain[:, None]
-    low = 0.06 * np.sin(u * 0.9 + 1.3) * np.sin(v * 0.7 + 0.4) + 0.04 * np.sin(u * 0.31 - v * 0.53)
+    low = 0.06 * _sin(u * 0.9 + 1.3) * _sin(v * 0.7 + 0.4) + 0.04 * _sin(u * 0.31 - v * 0.53)
     return colour * (1 + low.astype(np.float32))[:, None]
 
 
 def _ceiling_colour(scene: RenderScene, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Ceiling colour ``[N, 3]`` at world points ``(x, y) [N]`` (metres)."""
-    low = 1 + 0.03 * np.sin(x * 0.8 + 0.3) * np.sin(y * 0.6 + 1.1)
+    low = 1 + 0.03 * _sin(x * 0.8 + 0.3) * _sin(y * 0.6 + 1.1)
     colour = scene.ceiling_colour[None] * low.astype(np.float32)[:, None]
     for centre in scene.lights:
         d2 = (x - centre[0]) ** 2 + (y - centre[1]) ** 2
@@ -479,7 +494,8 @@ def render_panorama(
     if rng is not None:
         # Auto-exposure and white-balance drift of a real capture: a few percent per view.
         gain = rng.uniform(0.88, 1.12) * rng.uniform(0.96, 1.04, size=3).astype(np.float32)
-        img = np.clip(img * gain, 0, 1) ** np.float32(rng.uniform(0.92, 1.08))
+        # the gamma in float64, as _sin: numpy's float32 power differs in the last bit between CPUs
+        img = (np.clip(img * gain, 0, 1).astype(np.float64) ** rng.uniform(0.92, 1.08)).astype(np.float32)
         sigma = np.float32(rng.uniform(0.004, 0.015))
         img += rng.standard_normal(img.shape, dtype=np.float32) * sigma
     return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)

@@ -10,6 +10,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +21,7 @@ from ..synthetic import data_record
 from .checkpoint import load_checkpoint, save_checkpoint
 from .config import TrainConfig
 from .evaluate import evaluate
-from .loop import _git_commit, build_model, validation_dataset
+from .loop import _git_commit, build_model, evaluate_checkpoint, validation_dataset
 
 STORAGE_DTYPES = {"float16": torch.float16, "bfloat16": torch.bfloat16, "float32": torch.float32}
 
@@ -95,4 +97,40 @@ def export_checkpoint(
     tmp = dst.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(meta, indent=2) + "\n")
     os.replace(tmp, dst.with_suffix(".json"))
+    return meta
+
+
+def revalidate_checkpoint(path: str | os.PathLike, *, data_root: str | os.PathLike) -> dict[str, Any]:
+    """Recompute a shipped file's validation metrics on ``data_root``'s val split and record them
+    in its ``.json``; the weights, the ``.pt`` and its sha256 stay as they are.
+
+    For when the synthetic generator's output changes (a new
+    :data:`~graph_covis_pyg.synthetic.GENERATOR_VERSION`): the recorded metrics must be those of
+    the val split that the generator now writes, which ``tests/test_shipped_checkpoints.py``
+    regenerates. The metadata gains ``val_data`` (:func:`~graph_covis_pyg.synthetic.data_record`
+    of ``data_root``: what the metrics were measured on; ``data`` still says what the model was
+    trained on), ``revalidated`` (commit, time, command line), and keeps the metrics it replaces,
+    with what they were measured on, in ``val_metrics_before``.
+
+    Raises:
+        FileNotFoundError: no ``.pt`` or no ``.json`` beside it.
+        ValueError: the ``.pt`` is not the file the ``.json`` describes (sha256).
+    """
+    path = Path(path)
+    meta_path = path.with_suffix(".json")
+    if not meta_path.is_file():
+        raise FileNotFoundError(f"{meta_path}: no metadata beside {path.name}")
+    meta = json.loads(meta_path.read_text())
+    if _sha256(path) != meta.get("sha256"):
+        raise ValueError(f"{path}: its sha256 is not the one {meta_path.name} records; export the run again instead")
+    val, _ = evaluate_checkpoint(path, data_root)
+    earlier = meta.get("revalidated", {}).get("commit", meta.get("export_commit"))
+    meta["val_metrics_before"] = meta.get("val_metrics_before", []) + [
+        {"val_data": meta.get("val_data", meta.get("data")), "val_metrics": meta.get("val_metrics"), "commit": earlier}]
+    meta["val_metrics"] = val
+    meta["val_data"] = data_record(data_root)
+    meta["revalidated"] = {"commit": _git_commit(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "argv": sys.argv}
+    tmp = meta_path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(meta, indent=2) + "\n")
+    os.replace(tmp, meta_path)
     return meta

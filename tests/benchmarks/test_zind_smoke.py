@@ -270,6 +270,10 @@ def test_leakage_warning_only_for_the_same_seed_with_another_partition():
     assert zind.leakage_warning(more, 0, 300, "v") is None
     assert "partitioned as 300" in zind.leakage_warning(more, 0, 600, "v")
     assert "the val split of 600 homes" in zind.leakage_warning(more, 0, 600, "v", "val")
+    # synthetic-zind-2 renders synthetic-zind-1's homes (other pixels only): the same homes
+    one = {"synthetic": {**syn["synthetic"], "generator_version": "synthetic-zind-1"}}
+    assert "600 homes" in zind.leakage_warning(one, 0, 300, "synthetic-zind-2")
+    assert zind.leakage_warning(one, 0, 600, "synthetic-zind-2") is None
 
 
 def test_smoke_warns_when_checkpoints_were_trained_on_this_seeds_other_partition(tmp_path, capsys):

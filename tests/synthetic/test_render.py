@@ -133,3 +133,54 @@ def test_textures_differ_between_walls_and_homes():
     assert 0.08 <= style.baseboard_height <= 0.12
     with pytest.raises(ValueError, match="even"):
         render_linear(build_scene(space, style, rng), space.poses[0], space.camera_heights[0], 63)
+
+
+_RENDER_DIGEST = """
+import hashlib, numpy as np
+from graph_covis_pyg.synthetic.generate import synthesize_home
+from graph_covis_pyg.synthetic.render import render_panorama
+h = hashlib.sha256()
+for index in range(2):
+    home = synthesize_home(0, index)
+    for space, scene in zip(home.layout.spaces(), home.scenes):
+        for k in range(space.num_panos):
+            img = render_panorama(scene, space.poses[k], space.camera_heights[k], 128, np.random.default_rng(k))
+            h.update(img.tobytes())
+print(h.hexdigest())
+"""
+
+
+def test_panoramas_are_the_same_bytes_with_numpys_simd_kernels_disabled():
+    """A seed renders the same bytes on every CPU: here, with numpy's dispatched SIMD kernels
+    (AVX2, AVX-512, ...) switched off against on. synthetic-zind-1's float32 ``sin`` and gamma
+    failed this on AVX-512 machines (their kernels differ from the baseline in the last bit)."""
+    import os
+    import subprocess
+    import sys
+
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    found = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
+    if not found:
+        pytest.skip("numpy dispatches no SIMD kernels beyond its baseline on this CPU")
+    run = lambda env: subprocess.run([sys.executable, "-c", _RENDER_DIGEST], env=env, check=True,  # noqa: E731
+                                     capture_output=True, text=True).stdout.strip()
+    base = {k: v for k, v in os.environ.items() if k != "NPY_DISABLE_CPU_FEATURES"}
+    assert run(base) == run({**base, "NPY_DISABLE_CPU_FEATURES": " ".join(found)})
+
+
+def test_renderer_takes_no_float32_transcendentals(monkeypatch):
+    """Every ``sin`` / ``cos`` / ``tan`` / ``exp`` / ``log`` of the renderer runs in float64
+    (numpy's float32 kernels differ in the last bit between CPUs, see the test above)."""
+    def strict(fn):
+        def wrapped(x, *args, **kwargs):
+            assert np.asarray(x).dtype != np.float32, f"np.{fn.__name__} on float32"
+            return fn(x, *args, **kwargs)
+        return wrapped
+
+    for name in ("sin", "cos", "tan", "exp", "log"):
+        monkeypatch.setattr(np, name, strict(getattr(np, name)))
+    home = synthesize_home(0, 1)
+    space, scene = next(zip(home.layout.spaces(), home.scenes))
+    img = render_panorama(scene, space.poses[0], space.camera_heights[0], 128, np.random.default_rng(0))
+    assert img.shape == (64, 128, 3) and img.dtype == np.uint8

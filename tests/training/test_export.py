@@ -67,3 +67,34 @@ def test_evaluate_command_reproduces_training_val_and_takes_more_groups(tiny_roo
     assert len(validation_dataset(bigger, tiny_root)) > len(validation_dataset(cfg, tiny_root))
     assert main(["evaluate", str(best), "--data", str(tiny_root), "--val-groups", "0"]) == 2
     assert "--val-groups" in capsys.readouterr().err
+
+
+def test_revalidate_records_new_val_metrics_and_keeps_the_weights(tiny_root, tiny_config, tmp_path, capsys):
+    """After a generator change: the recorded metrics become those of the new val split, the
+    earlier ones are kept with what they were measured on, the shipped file is untouched."""
+    from graph_covis_pyg.cli import main
+    from graph_covis_pyg.synthetic import generate_dataset
+
+    best = train(tiny_config("covispose", epochs=1), tiny_root, tmp_path / "run", progress=False)
+    shipped = tmp_path / "ship" / "covispose_cpu.pt"
+    first = export_checkpoint(best, shipped, data_root=tiny_root)
+    weights = shipped.read_bytes()
+    other = generate_dataset(tmp_path / "other", homes=10, seed=1, width=64, progress=False, splits=("val",))
+    capsys.readouterr()
+    assert main(["revalidate", str(shipped), "--data", str(other)]) == 0
+    assert "covispose_cpu.json: val rot" in capsys.readouterr().out
+    meta = json.loads(shipped.with_suffix(".json").read_text())
+    assert shipped.read_bytes() == weights and meta["sha256"] == first["sha256"]
+    cfg = TrainConfig.from_dict(load_checkpoint(shipped)["train_config"])
+    expected = evaluate(load_model(shipped), validation_dataset(cfg, other), batch_size=cfg.batch_size)
+    assert meta["val_metrics"] == pytest.approx(expected)
+    assert meta["val_metrics"] != pytest.approx(first["val_metrics"])  # another val split
+    assert meta["val_data"]["synthetic"]["seed"] == 1 and meta["data"] == first["data"]  # trained on: unchanged
+    assert meta["val_metrics_before"] == [{"val_data": first["data"], "val_metrics": first["val_metrics"],
+                                           "commit": first["export_commit"]}]
+    assert meta["revalidated"]["argv"]
+    # a .pt that is not the one its .json describes: refused, the .json untouched
+    shipped.write_bytes(weights + b"x")
+    before = shipped.with_suffix(".json").read_text()
+    assert main(["revalidate", str(shipped), "--data", str(other)]) == 2
+    assert "sha256" in capsys.readouterr().err and shipped.with_suffix(".json").read_text() == before
