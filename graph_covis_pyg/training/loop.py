@@ -165,6 +165,22 @@ def _param_groups(model: nn.Module, cfg: TrainConfig) -> list[dict[str, Any]]:
             {"params": [p for n, p in named if n in copied], "lr": cfg.lr * cfg.init_lr_scale}]
 
 
+def bf16_autocast_supported(device: torch.device) -> bool:
+    """Whether bfloat16 autocast has fast kernels on ``device`` (``TrainConfig.bf16`` uses it only there).
+
+    CUDA: a GPU with bfloat16 (``torch.cuda.is_bf16_supported``). CPU: oneDNN's bfloat16 kernels,
+    which need AVX-512 (AMX runs them fastest, ~3x fp32 on the development machine). On a CPU with
+    AVX2 only (e.g. AMD Zen 3) bfloat16 matmuls and convolutions fall back to reference code: a
+    2048-cube bf16 matmul did not finish in 10 minutes on such a 2-core machine, where fp32 runs
+    160 GFLOP/s, and a training epoch of the ``cpu`` preset ran more than 5x slower than in fp32.
+    """
+    if device.type == "cuda":
+        return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+    if device.type == "cpu":
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    return False
+
+
 def training_attention(device: torch.device):
     """The attention kernels a training step uses on ``device``: a context manager.
 
@@ -349,6 +365,14 @@ def train(
     elif main and last.exists():
         raise FileExistsError(f"{out}: the run folder already holds last.pt; use --resume or another --out")
 
+    # cfg.bf16 asks for bf16 where it is fast; the config (and so resuming) does not depend on
+    # the machine, and run_info.jsonl records what each (re)start used.
+    use_bf16 = cfg.bf16 and bf16_autocast_supported(device)
+    if cfg.bf16 and not use_bf16 and main:
+        warnings.warn(f"{device}: no fast bfloat16 kernels here ({torch.backends.cpu.get_cpu_capability()}"
+                      f"{'' if device.type == 'cpu' else ', ' + device.type}), so this run trains in float32 "
+                      f"(bf16 autocast would run reference code, several times slower); run_info.jsonl records it",
+                      RuntimeWarning, stacklevel=2)
     writer = None
     if main:
         out.mkdir(parents=True, exist_ok=True)
@@ -357,13 +381,13 @@ def train(
         with open(out / "run_info.jsonl", "a") as f:
             f.write(json.dumps({"argv": sys.argv, "commit": _git_commit(), "start_epoch": start_epoch,
                                 "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "world_size": world,
-                                "threads": torch.get_num_threads(), "device": str(device),
+                                "threads": torch.get_num_threads(), "device": str(device), "bf16": use_bf16,
                                 "data_root": str(Path(data_root).resolve())}) + "\n")
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(str(out / "tb"), purge_step=start_epoch)
     cpu0 = _cpu_seconds()
-    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=cfg.bf16)
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_bf16)
 
     for epoch in range(start_epoch, cfg.epochs):
         train_ds.set_epoch(epoch)

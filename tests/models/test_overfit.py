@@ -10,6 +10,7 @@ from graph_covis_pyg.data.splits import load_tour_spaces
 from graph_covis_pyg.losses import graph_covis_loss
 from graph_covis_pyg.models import GraphCoVis, GraphCoVisConfig
 from graph_covis_pyg.synthetic import generate_dataset
+from graph_covis_pyg.training import bf16_autocast_supported
 
 
 def test_cpu_preset_overfits_two_groups(tmp_path):
@@ -24,8 +25,9 @@ def test_cpu_preset_overfits_two_groups(tmp_path):
     model = GraphCoVis(cfg).train()
     opt = torch.optim.AdamW(model.parameters(), lr=5e-4, weight_decay=0.0)
     losses = []
+    bf16 = bf16_autocast_supported(torch.device("cpu"))  # as training: bf16 where it is fast
     for _ in range(150):
-        with torch.autocast("cpu", dtype=torch.bfloat16):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
             pred = model(batch)
         loss, parts = graph_covis_loss({k: v.float() for k, v in pred.items()}, batch, cfg)
         opt.zero_grad()

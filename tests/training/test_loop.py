@@ -173,3 +173,30 @@ def test_release_freed_memory_hands_heap_holes_back():
     after = loop_mod.resident_memory_gb()
     assert held - after > 0.1, (held, after)  # ~0.19 GiB were freed
     assert len(small) == 2000
+
+
+def test_bf16_falls_back_to_float32_where_it_has_no_fast_kernels(tiny_root, tiny_config, tmp_path, monkeypatch):
+    """``bf16=True`` on a device without fast bf16 (an AVX2-only CPU): trains in float32, exactly as
+    ``bf16=False``, says so, and records it; where bf16 is fast it is used (other weights)."""
+    import json
+
+    fp32 = train(tiny_config("covispose", epochs=1), tiny_root, tmp_path / "fp32", progress=False)
+    monkeypatch.setattr(loop_mod, "bf16_autocast_supported", lambda device: False)
+    with pytest.warns(RuntimeWarning, match="trains in float32"):
+        fell_back = train(tiny_config("covispose", epochs=1, bf16=True), tiny_root, tmp_path / "fb", progress=False)
+    info = [json.loads(line) for line in (tmp_path / "fb" / "run_info.jsonl").read_text().splitlines()]
+    assert info[-1]["bf16"] is False
+    assert load_checkpoint(fell_back)["train_config"]["bf16"] is True  # the config stays as asked
+    a, b = load_checkpoint(fp32)["model"], load_checkpoint(fell_back)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    monkeypatch.setattr(loop_mod, "bf16_autocast_supported", lambda device: True)
+    used = train(tiny_config("covispose", epochs=1, bf16=True), tiny_root, tmp_path / "bf16", progress=False)
+    assert json.loads((tmp_path / "bf16" / "run_info.jsonl").read_text().splitlines()[-1])["bf16"] is True
+    c = load_checkpoint(used)["model"]
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
+def test_bf16_autocast_supported_reads_the_device():
+    assert loop_mod.bf16_autocast_supported(torch.device("meta")) is False
+    if torch.backends.cpu.get_cpu_capability() in ("AVX2", "DEFAULT", "NO AVX"):  # no AVX-512: reference bf16
+        assert loop_mod.bf16_autocast_supported(torch.device("cpu")) is False
