@@ -18,7 +18,9 @@ does not depend on the weights):
    groups of 3 to 5 nodes against a plain Python loop over groups and edges with the same
    weights (outputs checked equal).
 3. **training**: groups per second of a training step (forward + backward + AdamW step, bf16
-   autocast and channels-last as the trainer) with mixed group sizes, batch sizes 1, 4, 8.
+   autocast and channels-last as the trainer) with mixed group sizes, batch sizes 1, 4, 8. On a
+   device without fast bf16 kernels (an AVX2-only CPU) training is measured in float32, as the
+   trainer runs there, and the full run skips the bf16 rows of sections 4 and 5.
 4. **flops**: achieved FLOP/s of inference and of a training step (FLOPs counted with
    :class:`torch.utils.flop_counter.FlopCounterMode`, 2 per multiply-add) against the dense
    matmul peak measured in the same run (best of several ``2048³`` products), fp32 work against
@@ -67,7 +69,7 @@ from graph_covis_pyg.models.graphcovis import GraphCoVis
 from graph_covis_pyg.nn.graph_covis_conv import GraphCoVisConv
 from graph_covis_pyg.sparse import predict_group_sparse
 from graph_covis_pyg.testing import tiny_model_config
-from graph_covis_pyg.training.loop import training_attention
+from graph_covis_pyg.training.loop import bf16_autocast_supported, training_attention
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_OUT = HERE / "results" / "speed"
@@ -206,10 +208,10 @@ def _single_forward(model: GraphCoVis, imgs: torch.Tensor) -> None:
 # ----------------------------------------------------------------------------------------------
 # Sections
 # ----------------------------------------------------------------------------------------------
-def bench_peak(device: torch.device, size: int, reps: int) -> dict[str, Any]:
-    """Dense ``size³`` matmul GFLOP/s, fp32 and bf16, best of ``reps`` (at least 5)."""
-    out: dict[str, Any] = {"size": size}
-    for name, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16)):
+def bench_peak(device: torch.device, size: int, reps: int, bf16: bool = True) -> dict[str, Any]:
+    """Dense ``size³`` matmul GFLOP/s, fp32 and (``bf16``) bf16, best of ``reps`` (at least 5)."""
+    out: dict[str, Any] = {"size": size, "bf16_gflops": None}
+    for name, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16))[:2 if bf16 else 1]:
         a = torch.randn(size, size, device=device).to(dtype)
         b = torch.randn(size, size, device=device).to(dtype)
         t = _time(lambda: torch.mm(a, b), device, reps=max(5, reps), warmup=2)
@@ -317,9 +319,10 @@ def _train_batch(cfg: GraphCoVisConfig, sizes: list[int], device: torch.device, 
     return Batch.from_data_list(data).to(device)
 
 
-def _train_step_fn(model: GraphCoVis, opt: torch.optim.Optimizer, batch: Batch, device: torch.device):
+def _train_step_fn(model: GraphCoVis, opt: torch.optim.Optimizer, batch: Batch, device: torch.device,
+                   bf16: bool = True):
     def step() -> None:
-        with torch.autocast(device.type, dtype=torch.bfloat16), training_attention(device):
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16), training_attention(device):
             pred = model(batch)
         loss, _ = graph_covis_loss({k: v.float() for k, v in pred.items()}, batch, model.cfg.loss)
         opt.zero_grad(set_to_none=True)
@@ -338,14 +341,16 @@ def _train_setup(cfg: GraphCoVisConfig, device: torch.device, batch_size: int):
     return model, opt, batch, sizes
 
 
-def bench_training(cfg: GraphCoVisConfig, device: torch.device, plan: Plan) -> dict[str, Any]:
+def bench_training(cfg: GraphCoVisConfig, device: torch.device, plan: Plan, bf16: bool = True) -> dict[str, Any]:
+    """Training steps as the trainer runs them: bf16 autocast where ``bf16`` (the device has fast
+    bf16 kernels, :func:`~graph_covis_pyg.training.bf16_autocast_supported`), float32 elsewhere."""
     rows = []
     for b in plan.train_batches:
         model, opt, batch, sizes = _train_setup(cfg, device, b)
-        t = _time(_train_step_fn(model, opt, batch, device), device, max(1, plan.reps - 1))
+        t = _time(_train_step_fn(model, opt, batch, device, bf16), device, max(1, plan.reps - 1))
         rows.append({"batch_size": b, "group_sizes": sizes, "step_s": t["best_s"], "groups_per_s": b / t["best_s"],
                      "panos_per_s": sum(sizes) / t["best_s"]})
-    return {"rows": rows, "precision": "bf16 autocast, channels-last, AdamW, grad clip 1.0"}
+    return {"rows": rows, "precision": f"{'bf16 autocast' if bf16 else 'float32'}, channels-last, AdamW, grad clip 1.0"}
 
 
 def bench_flops(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.device, plan: Plan,
@@ -359,25 +364,29 @@ def bench_flops(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.device, 
     times = {v["name"]: v["s"] for v in speedups["rows"]}
     for name, key, prec in (("inference_fp32", "baseline", "fp32"), ("inference_fp32_nchw_trunk", "nchw_trunk", "fp32"),
                             ("inference_bf16", "bf16", "bf16"), ("inference_bf16_nchw_trunk", "nchw_trunk+bf16", "bf16")):
+        if key not in times or peak[f"{prec}_gflops"] is None:  # bf16 not measured (no fast kernels)
+            continue
         s = times[key]
         out[name] = {"s": s, "gflops": inf_flops / s / 1e9, "peak_used": prec,
                      "utilisation": inf_flops / s / 1e9 / peak[f"{prec}_gflops"]}
     b = max(r["batch_size"] for r in training["rows"] if r["batch_size"] <= 4)
     model_t, opt, batch, _ = _train_setup(cfg, device, b)
-    step_fn = _train_step_fn(model_t, opt, batch, device)
+    prec = "bf16" if training["precision"].startswith("bf16") else "fp32"
+    step_fn = _train_step_fn(model_t, opt, batch, device, prec == "bf16")
     step_fn()  # optimiser state exists before counting
     tr_flops = _count_flops(step_fn)
     s = [r for r in training["rows"] if r["batch_size"] == b][0]["step_s"]
     out["train_step"] = {"batch_size": b, "gflop": tr_flops / 1e9, "s": s, "gflops": tr_flops / s / 1e9,
-                         "peak_used": "bf16", "utilisation": tr_flops / s / 1e9 / peak["bf16_gflops"]}
+                         "peak_used": prec, "utilisation": tr_flops / s / 1e9 / peak[f"{prec}_gflops"]}
     out["target"] = "inference >= 30% of the peak of its dtype (CPU)"
     out["target_met"] = {k: bool(out[k]["utilisation"] >= 0.30) for k in out if k.startswith("inference_") and isinstance(out[k], dict)}
     return out
 
 
-def bench_speedups(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.device, plan: Plan) -> dict[str, Any]:
+def bench_speedups(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.device, plan: Plan,
+                   bf16: bool = True) -> dict[str, Any]:
     """Inference options on one N = 5 group, side by side; ``predict_group(hypotheses="selected")``
-    unless said otherwise."""
+    unless said otherwise (the bf16 rows only with ``bf16``)."""
     import copy
 
     h = cfg.feature.image_height
@@ -395,6 +404,8 @@ def bench_speedups(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.devic
         ("bf16", None, "torch.autocast bf16"),
         ("nchw_trunk+bf16", None, "both"),
     ]
+    if not bf16:
+        variants = [v for v in variants if "bf16" not in v[0]]
     n = imgs.shape[0]
     data = Data(img=imgs, edge_index=complete_edge_index(n).to(device), node_rank=torch.arange(n, device=device), num_nodes=n)
 
@@ -529,7 +540,11 @@ def plot_scaling(scaling: dict[str, Any], path: Path) -> None:
 
 def _print_summary(res: dict[str, Any]) -> None:
     p = res["peak"]
-    print(f"peak matmul {p['size']}^3: fp32 {p['fp32_gflops']:.0f} GFLOP/s, bf16 {p['bf16_gflops']:.0f} GFLOP/s")
+    bf16 = "not measured" if p["bf16_gflops"] is None else f"{p['bf16_gflops']:.0f} GFLOP/s"
+    print(f"peak matmul {p['size']}^3: fp32 {p['fp32_gflops']:.0f} GFLOP/s, bf16 {bf16}")
+    if not res["settings"]["bf16_fast"]:
+        print(f"no fast bf16 kernels on this {res['settings']['device']} ({res['settings']['cpu_capability']}): "
+              f"training measured in float32, as the trainer runs here")
     print("origin selection (x single-origin forward):")
     for r in res["origin_selection"]["rows"]:
         print(f"  N={r['n']}: single {r['single_s']:.3f} s | naive {r['naive_ratio']:.2f}x | all {r['all_ratio']:.2f}x"
@@ -542,6 +557,8 @@ def _print_summary(res: dict[str, Any]) -> None:
         print(f"training batch {r['batch_size']}: {r['step_s']:.3f} s/step, {r['groups_per_s']:.2f} groups/s")
     f = res["flops"]
     for key in ("inference_fp32", "inference_fp32_nchw_trunk", "inference_bf16", "inference_bf16_nchw_trunk", "train_step"):
+        if key not in f:
+            continue
         v = f[key]
         print(f"{key}: {v['gflops']:.0f} GFLOP/s = {100 * v['utilisation']:.0f}% of the {v['peak_used']} peak")
     for r in res["speedups"]["rows"]:
@@ -570,17 +587,22 @@ def run(preset: str = "cpu", device: str = "cpu", threads: int | None = None, ou
         "cuda": torch.cuda.get_device_name(dev) if dev.type == "cuda" else None,
         "model_config": cfg.to_dict(), "load_average_start": list(os.getloadavg()),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"), "command": " ".join(sys.argv),
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(), "bf16_fast": bf16_autocast_supported(dev),
     }}
+    # Without fast bf16 kernels (an AVX2-only CPU) bf16 runs reference code: a 2048-cube matmul
+    # takes minutes. The full run then skips the bf16 rows; --smoke's tiny sizes keep them.
+    fast = res["settings"]["bf16_fast"]
+    with_bf16 = fast or smoke
     print("peak...", flush=True)
-    res["peak"] = bench_peak(dev, plan.matmul_size, plan.reps)
+    res["peak"] = bench_peak(dev, plan.matmul_size, plan.reps, bf16=with_bf16)
     print("origin selection...", flush=True)
     res["origin_selection"] = bench_origin_selection(model, dev, plan)
     print("message passing...", flush=True)
     res["message_passing"] = bench_message_passing(cfg, dev, plan)
     print("training...", flush=True)
-    res["training"] = bench_training(cfg, dev, plan)
+    res["training"] = bench_training(cfg, dev, plan, bf16=fast)
     print("speedups...", flush=True)
-    res["speedups"] = bench_speedups(model, cfg, dev, plan)
+    res["speedups"] = bench_speedups(model, cfg, dev, plan, bf16=with_bf16)
     print("flops...", flush=True)
     res["flops"] = bench_flops(model, cfg, dev, plan, res["peak"], res["speedups"], res["training"])
     print("scaling...", flush=True)
