@@ -277,8 +277,8 @@ def _sin(x: np.ndarray) -> np.ndarray:
     numpy's float32 transcendental kernels (``sin``, ``power``) are SIMD code whose last bits
     differ between CPUs (an AVX-512 machine takes other paths than an AVX2 one), so float32
     textures rendered on two machines differed in a few pixels; float64 results rounded to float32
-    agree on every CPU (short of a float64 error landing on a float32 rounding boundary, ~1e-8 per
-    value), so a seed renders the same bytes everywhere. Every transcendental function of the
+    agree on every CPU (unless a float64 result lies within its last-bit error of a float32
+    rounding boundary, which is rare), so a seed renders the same bytes everywhere. Every transcendental function of the
     renderer goes through float64 this way (``tests/synthetic/test_render.py`` checks it).
     """
     x = np.asarray(x)

@@ -172,7 +172,7 @@ def bf16_autocast_supported(device: torch.device) -> bool:
     which need AVX-512 (AMX runs them fastest, ~3x fp32 on the development machine). On a CPU with
     AVX2 only (e.g. AMD Zen 3) bfloat16 matmuls and convolutions fall back to reference code: a
     2048-cube bf16 matmul did not finish in 10 minutes on such a 2-core machine, where fp32 runs
-    160 GFLOP/s, and a training epoch of the ``cpu`` preset ran more than 5x slower than in fp32.
+    160 GFLOP/s, and the ``cpu`` preset's first training epoch had not ended after 17 minutes.
     """
     if device.type == "cuda":
         return bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
