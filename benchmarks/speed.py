@@ -20,7 +20,7 @@ does not depend on the weights):
 3. **training**: groups per second of a training step (forward + backward + AdamW step, bf16
    autocast and channels-last as the trainer) with mixed group sizes, batch sizes 1, 4, 8. On a
    device without fast bf16 kernels (an AVX2-only CPU) training is measured in float32, as the
-   trainer runs there, and the full run skips the bf16 rows of sections 4 and 5.
+   trainer runs there, and the bf16 rows of sections 4 and 5 are skipped.
 4. **flops**: achieved FLOP/s of inference and of a training step (FLOPs counted with
    :class:`torch.utils.flop_counter.FlopCounterMode`, 2 per multiply-add) against the dense
    matmul peak measured in the same run (best of several ``2048³`` products), fp32 work against
@@ -384,9 +384,9 @@ def bench_flops(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.device, 
 
 
 def bench_speedups(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.device, plan: Plan,
-                   bf16: bool = True) -> dict[str, Any]:
+                   with_bf16: bool = True) -> dict[str, Any]:
     """Inference options on one N = 5 group, side by side; ``predict_group(hypotheses="selected")``
-    unless said otherwise (the bf16 rows only with ``bf16``)."""
+    unless said otherwise (the bf16 rows only ``with_bf16``)."""
     import copy
 
     h = cfg.feature.image_height
@@ -404,7 +404,7 @@ def bench_speedups(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.devic
         ("bf16", None, "torch.autocast bf16"),
         ("nchw_trunk+bf16", None, "both"),
     ]
-    if not bf16:
+    if not with_bf16:
         variants = [v for v in variants if "bf16" not in v[0]]
     n = imgs.shape[0]
     data = Data(img=imgs, edge_index=complete_edge_index(n).to(device), node_rank=torch.arange(n, device=device), num_nodes=n)
@@ -589,10 +589,9 @@ def run(preset: str = "cpu", device: str = "cpu", threads: int | None = None, ou
         "date": time.strftime("%Y-%m-%d %H:%M:%S"), "command": " ".join(sys.argv),
         "cpu_capability": torch.backends.cpu.get_cpu_capability(), "bf16_fast": bf16_autocast_supported(dev),
     }}
-    # Without fast bf16 kernels (an AVX2-only CPU) bf16 runs reference code: a 2048-cube matmul
-    # takes minutes. The full run then skips the bf16 rows; --smoke's tiny sizes keep them.
-    fast = res["settings"]["bf16_fast"]
-    with_bf16 = fast or smoke
+    # Without fast bf16 kernels (an AVX2-only CPU) bf16 runs reference code (a 2048-cube matmul
+    # takes minutes), which no one trains or infers with: the bf16 rows are skipped there.
+    fast = with_bf16 = res["settings"]["bf16_fast"]
     print("peak...", flush=True)
     res["peak"] = bench_peak(dev, plan.matmul_size, plan.reps, bf16=with_bf16)
     print("origin selection...", flush=True)
@@ -602,7 +601,7 @@ def run(preset: str = "cpu", device: str = "cpu", threads: int | None = None, ou
     print("training...", flush=True)
     res["training"] = bench_training(cfg, dev, plan, bf16=fast)
     print("speedups...", flush=True)
-    res["speedups"] = bench_speedups(model, cfg, dev, plan, bf16=with_bf16)
+    res["speedups"] = bench_speedups(model, cfg, dev, plan, with_bf16=with_bf16)
     print("flops...", flush=True)
     res["flops"] = bench_flops(model, cfg, dev, plan, res["peak"], res["speedups"], res["training"])
     print("scaling...", flush=True)

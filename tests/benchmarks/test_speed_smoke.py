@@ -37,8 +37,17 @@ def test_smoke_run_writes_json_with_expected_keys(tmp_path):
     assert res["message_passing"]["edges"] == sum(n * (n - 1) for n in plan.mp_sizes)
     assert [r["batch_size"] for r in res["training"]["rows"]] == list(plan.train_batches)
     assert all(r["groups_per_s"] > 0 for r in res["training"]["rows"])
-    assert res["peak"]["fp32_gflops"] > 0 and res["peak"]["bf16_gflops"] > 0
-    for k in ("inference_fp32", "inference_bf16_nchw_trunk", "train_step"):
+    assert res["peak"]["fp32_gflops"] > 0
+    fast = res["settings"]["bf16_fast"]  # bf16 rows only where bf16 has fast kernels (not on AVX2-only CPUs)
+    assert fast == speed.bf16_autocast_supported(speed.torch.device("cpu"))
+    assert res["training"]["precision"].startswith("bf16" if fast else "float32")
+    assert res["flops"]["train_step"]["peak_used"] == ("bf16" if fast else "fp32")
+    bf16_rows = {r["name"] for r in res["speedups"]["rows"] if "bf16" in r["name"]}
+    if fast:
+        assert res["peak"]["bf16_gflops"] > 0 and bf16_rows == {"bf16", "nchw_trunk+bf16"}
+    else:
+        assert res["peak"]["bf16_gflops"] is None and not bf16_rows and "inference_bf16" not in res["flops"]
+    for k in ("inference_fp32", "train_step") + (("inference_bf16_nchw_trunk",) if fast else ()):
         assert 0 < res["flops"][k]["utilisation"], k
     assert res["flops"]["inference_gflop"] > 0
     got = {(r["mode"], r["n"]) for r in res["scaling"]["rows"]}
