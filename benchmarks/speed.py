@@ -350,7 +350,8 @@ def bench_training(cfg: GraphCoVisConfig, device: torch.device, plan: Plan, bf16
         t = _time(_train_step_fn(model, opt, batch, device, bf16), device, max(1, plan.reps - 1))
         rows.append({"batch_size": b, "group_sizes": sizes, "step_s": t["best_s"], "groups_per_s": b / t["best_s"],
                      "panos_per_s": sum(sizes) / t["best_s"]})
-    return {"rows": rows, "precision": f"{'bf16 autocast' if bf16 else 'float32'}, channels-last, AdamW, grad clip 1.0"}
+    return {"rows": rows, "bf16": bf16,
+            "precision": f"{'bf16 autocast' if bf16 else 'float32'}, channels-last, AdamW, grad clip 1.0"}
 
 
 def bench_flops(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.device, plan: Plan,
@@ -371,7 +372,7 @@ def bench_flops(model: GraphCoVis, cfg: GraphCoVisConfig, device: torch.device, 
                      "utilisation": inf_flops / s / 1e9 / peak[f"{prec}_gflops"]}
     b = max(r["batch_size"] for r in training["rows"] if r["batch_size"] <= 4)
     model_t, opt, batch, _ = _train_setup(cfg, device, b)
-    prec = "bf16" if training["precision"].startswith("bf16") else "fp32"
+    prec = "bf16" if training["bf16"] else "fp32"
     step_fn = _train_step_fn(model_t, opt, batch, device, prec == "bf16")
     step_fn()  # optimiser state exists before counting
     tr_flops = _count_flops(step_fn)
@@ -591,17 +592,17 @@ def run(preset: str = "cpu", device: str = "cpu", threads: int | None = None, ou
     }}
     # Without fast bf16 kernels (an AVX2-only CPU) bf16 runs reference code (a 2048-cube matmul
     # takes minutes), which no one trains or infers with: the bf16 rows are skipped there.
-    fast = with_bf16 = res["settings"]["bf16_fast"]
+    bf16 = res["settings"]["bf16_fast"]
     print("peak...", flush=True)
-    res["peak"] = bench_peak(dev, plan.matmul_size, plan.reps, bf16=with_bf16)
+    res["peak"] = bench_peak(dev, plan.matmul_size, plan.reps, bf16=bf16)
     print("origin selection...", flush=True)
     res["origin_selection"] = bench_origin_selection(model, dev, plan)
     print("message passing...", flush=True)
     res["message_passing"] = bench_message_passing(cfg, dev, plan)
     print("training...", flush=True)
-    res["training"] = bench_training(cfg, dev, plan, bf16=fast)
+    res["training"] = bench_training(cfg, dev, plan, bf16=bf16)
     print("speedups...", flush=True)
-    res["speedups"] = bench_speedups(model, cfg, dev, plan, with_bf16=with_bf16)
+    res["speedups"] = bench_speedups(model, cfg, dev, plan, with_bf16=bf16)
     print("flops...", flush=True)
     res["flops"] = bench_flops(model, cfg, dev, plan, res["peak"], res["speedups"], res["training"])
     print("scaling...", flush=True)

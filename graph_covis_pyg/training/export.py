@@ -34,6 +34,13 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def _write_metadata(path: Path, meta: dict[str, Any]) -> None:
+    """Write a checkpoint's ``.json`` metadata atomically (a temporary file, then :func:`os.replace`)."""
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(meta, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
 def export_checkpoint(
     src: str | os.PathLike, dst: str | os.PathLike, *, data_root: str | os.PathLike,
     dtype: str = "float16", data: dict[str, Any] | None = None,
@@ -94,9 +101,7 @@ def export_checkpoint(
         "val_metrics_source_fp32": ckpt.get("val"),
         "history": history,
     }
-    tmp = dst.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(meta, indent=2) + "\n")
-    os.replace(tmp, dst.with_suffix(".json"))
+    _write_metadata(dst.with_suffix(".json"), meta)
     return meta
 
 
@@ -130,7 +135,5 @@ def revalidate_checkpoint(path: str | os.PathLike, *, data_root: str | os.PathLi
     meta["val_metrics"] = val
     meta["val_data"] = data_record(data_root)
     meta["revalidated"] = {"commit": _git_commit(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "argv": sys.argv}
-    tmp = meta_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(meta, indent=2) + "\n")
-    os.replace(tmp, meta_path)
+    _write_metadata(meta_path, meta)
     return meta

@@ -369,8 +369,8 @@ def train(
     # the machine, and run_info.jsonl records what each (re)start used.
     use_bf16 = cfg.bf16 and bf16_autocast_supported(device)
     if cfg.bf16 and not use_bf16 and main:
-        warnings.warn(f"{device}: no fast bfloat16 kernels here ({torch.backends.cpu.get_cpu_capability()}"
-                      f"{'' if device.type == 'cpu' else ', ' + device.type}), so this run trains in float32 "
+        where = f"CPU capability {torch.backends.cpu.get_cpu_capability()}" if device.type == "cpu" else "no bf16 support"
+        warnings.warn(f"{device}: no fast bfloat16 kernels here ({where}), so this run trains in float32 "
                       f"(bf16 autocast would run reference code, several times slower); run_info.jsonl records it",
                       RuntimeWarning, stacklevel=2)
     writer = None
