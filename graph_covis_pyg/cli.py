@@ -130,8 +130,9 @@ def _export_parser(sub) -> None:
     p.add_argument("--dtype", default="float16", choices=["float16", "bfloat16", "float32"])
     p.add_argument("--synthetic", metavar="SEED,HOMES,WIDTH[,PARTITION_HOMES]",
                    help="record that the training data is `python -m datasets.synthetic --seed SEED --homes HOMES "
-                        "--width WIDTH [--partition-homes PARTITION_HOMES]` (default: the checkpoint's own "
-                        "record, else --data's manifest)")
+                        "--width WIDTH [--partition-homes PARTITION_HOMES]`, with the generator version of --data's "
+                        "manifest where it has one (which must agree) and the current one otherwise (default: the "
+                        "checkpoint's own record, else --data's manifest)")
 
 
 def _run_export(args) -> int:
@@ -139,7 +140,7 @@ def _run_export(args) -> int:
 
     data = None
     if args.synthetic:
-        from .synthetic import GENERATOR_VERSION
+        from .synthetic import GENERATOR_VERSION, MANIFEST_FILE, data_record
 
         try:
             values = [int(x) for x in args.synthetic.split(",")]
@@ -148,7 +149,19 @@ def _run_export(args) -> int:
         except ValueError as exc:
             raise UsageError(f"--synthetic {args.synthetic!r}: expected SEED,HOMES,WIDTH[,PARTITION_HOMES]") from exc
         syn = dict(zip(("seed", "homes", "width", "partition_homes"), values))
-        data = {"synthetic": {**syn, "generator_version": GENERATOR_VERSION}}
+        if syn.get("partition_homes", 0) >= syn["homes"]:
+            del syn["partition_homes"]  # every home partitioned: what the generator writes too
+        # The version is the data's own (its manifest) where --data is this data, so that data an
+        # earlier generator wrote is not recorded as the current generator's output.
+        written = data_record(args.data).get("synthetic")
+        if written is not None:
+            differ = [k for k in ("seed", "homes", "width", "partition_homes") if written.get(k) != syn.get(k)]
+            if differ:
+                raise UsageError(f"--synthetic {args.synthetic!r}: {Path(args.data) / MANIFEST_FILE} records "
+                                 + ", ".join(f"{k} {written.get(k, 'not recorded')}" for k in differ) + "; leave out --synthetic "
+                                 "to record the manifest's values")
+        version = written.get("generator_version") if written is not None else GENERATOR_VERSION
+        data = {"synthetic": {**syn, "generator_version": version}}
     meta = export_checkpoint(args.checkpoint, args.out, data_root=args.data, dtype=args.dtype, data=data)
     v = meta["val_metrics"]
     print(f"wrote {args.out} ({meta['size_bytes'] / 2**20:.1f} MiB) and its .json: val pos "

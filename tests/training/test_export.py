@@ -98,3 +98,36 @@ def test_revalidate_records_new_val_metrics_and_keeps_the_weights(tiny_root, tin
     before = shipped.with_suffix(".json").read_text()
     assert main(["revalidate", str(shipped), "--data", str(other)]) == 2
     assert "sha256" in capsys.readouterr().err and shipped.with_suffix(".json").read_text() == before
+
+
+def test_export_synthetic_flag_keeps_the_data_s_own_generator_version(tiny_root, tiny_config, tmp_path, capsys):
+    """``--synthetic`` on data an earlier generator wrote records that generator, not the current
+    one, and refuses values that its manifest contradicts."""
+    import shutil
+
+    from graph_covis_pyg.cli import main
+    from graph_covis_pyg.synthetic import MANIFEST_FILE
+
+    best = train(tiny_config("covispose", epochs=1), tiny_root, tmp_path / "run", progress=False)
+    old = tmp_path / "old"
+    shutil.copytree(tiny_root, old)
+    manifest = json.loads((old / MANIFEST_FILE).read_text())
+    (old / MANIFEST_FILE).write_text(json.dumps({**manifest, "generator_version": "synthetic-zind-0"}))
+    shipped = tmp_path / "ship" / "covispose_cpu.pt"
+
+    def recorded(*flag: str) -> dict:
+        assert main(["export", str(best), "--out", str(shipped), "--data", str(old), *flag]) == 0
+        return json.loads(shipped.with_suffix(".json").read_text())["data"]["synthetic"]
+
+    # the values the flag names, the version the data was written by (a PARTITION_HOMES equal to
+    # HOMES is what the generator records as none)
+    expected = {"seed": 0, "homes": 10, "width": 64, "generator_version": "synthetic-zind-0"}
+    assert recorded("--synthetic", "0,10,64") == expected
+    assert recorded("--synthetic", "0,10,64,10") == expected
+    capsys.readouterr()
+    assert main(["export", str(best), "--out", str(shipped), "--data", str(old), "--synthetic", "0,11,64,5"]) == 2
+    err = capsys.readouterr().err
+    assert MANIFEST_FILE in err and "homes 10" in err and "partition_homes not recorded" in err and "seed" not in err
+    # data without a manifest: the flag is the only record, with the current generator
+    (old / MANIFEST_FILE).unlink()
+    assert recorded("--synthetic", "0,10,64") == {**expected, "generator_version": GENERATOR_VERSION}
