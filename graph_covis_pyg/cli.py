@@ -148,19 +148,20 @@ def _run_export(args) -> int:
                 raise ValueError
         except ValueError as exc:
             raise UsageError(f"--synthetic {args.synthetic!r}: expected SEED,HOMES,WIDTH[,PARTITION_HOMES]") from exc
-        syn = dict(zip(("seed", "homes", "width", "partition_homes"), values))
+        keys = ("seed", "homes", "width", "partition_homes")
+        syn = dict(zip(keys, values))
         if syn.get("partition_homes", 0) >= syn["homes"]:
             del syn["partition_homes"]  # every home partitioned: what the generator writes too
         # The version is the data's own (its manifest) where --data is this data, so that data an
         # earlier generator wrote is not recorded as the current generator's output.
+        version = GENERATOR_VERSION
         written = data_record(args.data).get("synthetic")
         if written is not None:
-            differ = [k for k in ("seed", "homes", "width", "partition_homes") if written.get(k) != syn.get(k)]
+            differ = [f"{k} {written.get(k, 'not recorded')}" for k in keys if written.get(k) != syn.get(k)]
             if differ:
                 raise UsageError(f"--synthetic {args.synthetic!r}: {Path(args.data) / MANIFEST_FILE} records "
-                                 + ", ".join(f"{k} {written.get(k, 'not recorded')}" for k in differ) + "; leave out --synthetic "
-                                 "to record the manifest's values")
-        version = written.get("generator_version") if written is not None else GENERATOR_VERSION
+                                 f"{', '.join(differ)}; leave out --synthetic to record the manifest's values")
+            version = written.get("generator_version")
         data = {"synthetic": {**syn, "generator_version": version}}
     meta = export_checkpoint(args.checkpoint, args.out, data_root=args.data, dtype=args.dtype, data=data)
     v = meta["val_metrics"]
