@@ -8,7 +8,12 @@ Each run is a run folder with the ``metrics.csv`` that ``graph-covis train`` wri
 weights' curves can be drawn without their run folders; the legend uses the folder or file
 names. ``--chain`` is for stages that start from the previous run (Graph-CoVis ``--init-from``
 a CoVisPose or an earlier Graph-CoVis run): each run's CPU-hours start where the previous run's
-last epoch ended, so the x axis is the total compute spent.
+last epoch ended, so the x axis is the total compute spent. ``--lineage`` draws, before each run,
+the earlier stages that its checkpoint records (``lineage``, see
+:func:`graph_covis_pyg.training.training_lineage`), chained, so one exported ``.json`` redraws
+the whole chain after the run folders are gone:
+
+    python -m benchmarks.plot_curves benchmarks/checkpoints/graphcovis_cpu.json --lineage --out stages.png
 """
 from __future__ import annotations
 
@@ -28,8 +33,7 @@ PANELS = (("val_rot_err_mean_deg", "val_rot_err_median_deg", "rotation error (°
 def read_metrics(run: Path) -> list[dict[str, float]]:
     """Per-epoch rows of ``run/metrics.csv``, or of the ``history`` of checkpoint metadata ``run.json``."""
     if run.suffix == ".json":
-        rows = json.loads(run.read_text())["history"]
-        return [{k: float(v) for k, v in row.items() if isinstance(v, (int, float))} for row in rows]
+        return _numeric(json.loads(run.read_text())["history"])
     with open(run / "metrics.csv") as f:
         return [{k: float(v) for k, v in row.items() if v not in ("", None)} for row in csv.DictReader(f)]
 
@@ -47,21 +51,58 @@ def _name(run: Path) -> str:
     return run.stem if run.suffix == ".json" else run.name
 
 
-def plot_runs(runs: list[Path], out: Path, chain: bool = False) -> Path:
-    """One panel per :data:`PANELS` entry, a line per run (mean solid, median dashed)."""
+def _numeric(rows: list[dict]) -> list[dict[str, float]]:
+    return [{k: float(v) for k, v in row.items() if isinstance(v, (int, float))} for row in rows]
+
+
+def _source(run: Path) -> str:
+    """The checkpoint a run folder or exported metadata stands for (as lineage stages name theirs)."""
+    return str((run.with_suffix(".pt") if run.suffix == ".json" else run / "best.pt").resolve())
+
+
+def read_lineage(run: Path) -> tuple[list[tuple[str, list[dict[str, float]], str]], str]:
+    """The stages before ``run`` that its checkpoint records, oldest first, as ``(name, rows,
+    source checkpoint)``, and where the record stops short (the oldest stage's ``init_from``: a file that was gone when
+    the lineage was recorded; ``""`` when the chain starts from scratch)."""
+    if run.suffix == ".json":
+        stages = json.loads(run.read_text()).get("lineage") or []
+        start = json.loads(run.read_text()).get("train_config", {}).get("init_from", "")
+    else:
+        from graph_covis_pyg.training import training_lineage
+
+        ckpt = run / "best.pt" if (run / "best.pt").is_file() else run / "last.pt"
+        *stages, own = training_lineage(ckpt)
+        start = own["train_config"].get("init_from", "")
+    if stages:
+        start = stages[0]["train_config"].get("init_from", "")
+    return [(st["name"], _numeric(st["history"]), st["source"]) for st in stages if st.get("history")], start
+
+
+def plot_runs(runs: list[Path], out: Path, chain: bool = False, lineage: bool = False) -> Path:
+    """One panel per :data:`PANELS` entry, a line per run (mean solid, median dashed); with
+    ``lineage``, each run's recorded earlier stages first (:func:`read_lineage`), chained."""
+    curves: list[tuple[str, list[dict[str, float]], str]] = []
+    for run in runs:
+        if lineage:
+            stages, start = read_lineage(run)
+            if start:
+                print(f"plot_curves: {_name(run)}: the stages before {stages[0][0] if stages else _name(run)} "
+                      f"are not recorded ({start} was gone); CPU-hours count from there", file=sys.stderr)
+            curves += [c for c in stages if c[2] not in {src for *_, src in curves}]
+        if _source(run) not in {src for *_, src in curves}:
+            curves.append((_name(run), read_metrics(run), _source(run)))
     fig, axes = new_figure(ncols=len(PANELS), size=4.5)
     offset = 0.0
-    for run in runs:
-        rows = read_metrics(run)
+    for name, rows, _ in curves:
         x = [offset + r["cpu_hours"] for r in rows]
-        if chain:
+        if chain or lineage:
             offset = x[-1]
         for ax, (mean_key, median_key, label) in zip(axes, PANELS):
-            line, = ax.plot(x, [r[mean_key] for r in rows], label=f"{_name(run)} (mean)")
+            line, = ax.plot(x, [r[mean_key] for r in rows], label=f"{name} (mean)")
             if median_key:
                 ax.plot(x, [r[median_key] for r in rows], linestyle="--", color=line.get_color(),
-                        label=f"{_name(run)} (median)")
-            ax.set_xlabel("CPU-hours" + (" (stages chained)" if chain else ""))
+                        label=f"{name} (median)")
+            ax.set_xlabel("CPU-hours" + (" (stages chained)" if chain or lineage else ""))
             ax.set_ylabel(label)
             ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=7)
@@ -75,13 +116,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--chain", action="store_true",
                    help="each run continues the previous one: offset its CPU-hours by the previous run's total")
+    p.add_argument("--lineage", action="store_true",
+                   help="before each run, draw the earlier stages its checkpoint records (implies --chain)")
     args = p.parse_args(argv)
     missing = [str(r) for r in args.runs if not _readable(r)]
     if missing:
         print(f"plot_curves: error: no metrics.csv in, or not checkpoint metadata with a history: "
               f"{', '.join(missing)}", file=sys.stderr)
         return 2
-    print(plot_runs(args.runs, args.out, chain=args.chain))
+    print(plot_runs(args.runs, args.out, chain=args.chain, lineage=args.lineage))
     return 0
 
 

@@ -41,7 +41,6 @@ User errors (missing checkpoint, wrong preset, ...) print one line on stderr and
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import re
@@ -132,15 +131,6 @@ def checkpoint_paths(checkpoint_dir: str | os.PathLike, preset: str) -> dict[str
     return paths
 
 
-def sha256(path: str | os.PathLike) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _top_level_diff(a: dict, b: dict) -> list[str]:
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
 
@@ -160,7 +150,7 @@ def load_models(paths: dict[str, Path], preset: str, device: str) -> tuple[dict[
         BenchmarkError: unreadable checkpoint, wrong kind or preset, or different image heights.
     """
     from graph_covis_pyg.models.config import CoVisPoseConfig, GraphCoVisConfig
-    from graph_covis_pyg.training.checkpoint import CheckpointError, load_checkpoint
+    from graph_covis_pyg.training.checkpoint import CheckpointError, file_sha256, load_checkpoint
     from graph_covis_pyg.training.loop import build_model
 
     configs = {"covispose": CoVisPoseConfig, "graphcovis": GraphCoVisConfig}
@@ -184,7 +174,7 @@ def load_models(paths: dict[str, Path], preset: str, device: str) -> tuple[dict[
         except (ValueError, RuntimeError, KeyError) as exc:
             raise BenchmarkError(f"{path}: cannot build the model it describes ({exc})") from exc
         models[kind] = model.to(device).eval()
-        info[kind] = {"path": str(path), "sha256": sha256(path), "preset": trained,
+        info[kind] = {"path": str(path), "sha256": file_sha256(path), "preset": trained,
                       "model_config": ckpt["model_config"], "trained_on": _trained_on(path, ckpt)}
     heights = {k: info[k]["model_config"]["feature"]["image_height"] for k in models}
     if len(set(heights.values())) != 1:

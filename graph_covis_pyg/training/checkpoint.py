@@ -8,10 +8,13 @@ with ``torch.load(weights_only=True)`` (no pickled code runs). Keys:
 ``model`` (state dict), and for resuming: ``optimizer``, ``scheduler``, ``epoch`` (epochs done),
 ``step``, ``rng`` (torch CPU RNG state), ``best`` (best validation score so far), ``history``
 (one dict of logged metrics per epoch), ``val`` (the validation metrics of this checkpoint),
-``data`` (the training data, :func:`~graph_covis_pyg.synthetic.data_record`).
+``data`` (the training data, :func:`~graph_covis_pyg.synthetic.data_record`), ``lineage`` (the
+earlier training stages whose weights this run started from, :func:`training_lineage`).
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import tempfile
 from pathlib import Path
@@ -104,3 +107,65 @@ def _dict_diff(a: dict, b: dict, prefix: str = "") -> str:
         elif va != vb:
             out.append(f"{prefix}{k}: checkpoint {va!r} vs requested {vb!r}")
     return "; ".join(out)
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def metadata_beside(path: str | os.PathLike) -> dict[str, Any] | None:
+    """The ``.json`` metadata that ``graph-covis export`` wrote beside the file ``path``, when it
+    describes this very file (same sha256); else ``None``."""
+    meta_path = Path(path).with_suffix(".json")
+    if not meta_path.is_file():
+        return None
+    try:
+        meta = json.loads(meta_path.read_text())
+    except ValueError:
+        return None
+    return meta if isinstance(meta, dict) and meta.get("sha256") == file_sha256(path) else None
+
+
+def stage_name(path: str | os.PathLike) -> str:
+    """A training stage's name: its run folder for a run's ``best.pt`` / ``last.pt``, else the file's stem."""
+    path = Path(path)
+    return path.parent.name if path.name in ("best.pt", "last.pt") else path.stem
+
+
+def training_lineage(path: str | os.PathLike, *, _seen: frozenset[Path] = frozenset()) -> list[dict[str, Any]]:
+    """Every training stage that made the weights in checkpoint ``path``, oldest first, ``path``'s own last.
+
+    A stage is ``{"name", "source", "kind", "epoch", "train_config", "history"}``: the run (see
+    :func:`stage_name`), the file it was read from, the epochs it trained, its
+    :class:`~graph_covis_pyg.training.TrainConfig` as a dict and its per-epoch metrics (the rows
+    of ``metrics.csv``). The earlier stages come from the checkpoint's own ``lineage`` (recorded
+    by training since this key existed), else from its ``train_config.init_from`` file, followed
+    while it exists. An exported file without them (older exports) takes them from its ``.json``
+    beside it (:func:`metadata_beside`). Where a link is lost (an ``init_from`` file that is
+    gone), the oldest stage returned has a non-empty ``train_config["init_from"]``: the chain is
+    known only from there.
+
+    Raises:
+        FileNotFoundError, CheckpointError: as :func:`load_checkpoint`, for ``path`` itself.
+    """
+    path = Path(path).resolve()
+    ckpt = load_checkpoint(path)
+    history, earlier = ckpt.get("history"), ckpt.get("lineage")
+    if history is None or earlier is None:
+        meta = metadata_beside(path) or {}
+        history = history if history is not None else meta.get("history")
+        earlier = earlier if earlier is not None else meta.get("lineage")
+    train_config = ckpt.get("train_config") or {}
+    if earlier is None:
+        earlier = []
+        init_from = Path(train_config.get("init_from") or "")
+        if str(init_from) not in ("", ".") and init_from.is_file() and init_from.resolve() not in _seen | {path}:
+            earlier = training_lineage(init_from, _seen=_seen | {path})
+    own = {"name": stage_name(path), "source": str(path), "kind": ckpt.get("kind"), "epoch": ckpt.get("epoch"),
+           "train_config": train_config, "history": list(history or [])}
+    return [*earlier, own]

@@ -7,7 +7,6 @@ exactly (``tests/test_shipped_checkpoints.py`` does).
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import sys
@@ -18,20 +17,12 @@ from typing import Any
 import torch
 
 from ..synthetic import data_record
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import file_sha256, load_checkpoint, save_checkpoint, training_lineage
 from .config import TrainConfig
 from .evaluate import evaluate
 from .loop import _git_commit, build_model, evaluate_checkpoint, validation_dataset
 
 STORAGE_DTYPES = {"float16": torch.float16, "bfloat16": torch.bfloat16, "float32": torch.float32}
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _write_metadata(path: Path, meta: dict[str, Any]) -> None:
@@ -72,18 +63,20 @@ def export_checkpoint(
     cfg = TrainConfig.from_dict(ckpt["train_config"])
     val = evaluate(model, validation_dataset(cfg, data_root), batch_size=cfg.batch_size)
     data = data or ckpt.get("data") or data_record(data_root)
+    history = ckpt.get("history", [])
+    lineage = training_lineage(src)[:-1]  # the stages before this run, should their run folders go
     payload = {"kind": ckpt["kind"], "model_config": ckpt["model_config"], "train_config": ckpt["train_config"],
-               "model": weights, "val": val, "epoch": ckpt["epoch"], "step": ckpt["step"], "data": data}
+               "model": weights, "val": val, "epoch": ckpt["epoch"], "step": ckpt["step"], "data": data,
+               "history": history, "lineage": lineage}
     save_checkpoint(dst, payload)
 
     run = src.parent
-    history = ckpt.get("history", [])
     runs = []
     if (run / "run_info.jsonl").is_file():
         runs = [json.loads(line) for line in (run / "run_info.jsonl").read_text().splitlines() if line.strip()]
     meta = {
         "file": dst.name,
-        "sha256": _sha256(dst),
+        "sha256": file_sha256(dst),
         "size_bytes": dst.stat().st_size,
         "kind": ckpt["kind"],
         "storage_dtype": dtype,
@@ -100,6 +93,7 @@ def export_checkpoint(
         "val_metrics": val,
         "val_metrics_source_fp32": ckpt.get("val"),
         "history": history,
+        "lineage": lineage,  # earlier stages, oldest first (training_lineage): plot_curves --lineage
     }
     _write_metadata(dst.with_suffix(".json"), meta)
     return meta
@@ -126,7 +120,7 @@ def revalidate_checkpoint(path: str | os.PathLike, *, data_root: str | os.PathLi
     if not meta_path.is_file():
         raise FileNotFoundError(f"{meta_path}: no metadata beside {path.name}")
     meta = json.loads(meta_path.read_text())
-    if _sha256(path) != meta.get("sha256"):
+    if file_sha256(path) != meta.get("sha256"):
         raise ValueError(f"{path}: its sha256 is not the one {meta_path.name} records; export the run again instead")
     val, _ = evaluate_checkpoint(path, data_root)
     earlier = meta.get("revalidated", {}).get("commit", meta.get("export_commit"))

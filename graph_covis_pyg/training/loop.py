@@ -48,7 +48,7 @@ from ..models.covispose import CoVisPose
 from ..models.config import GraphCoVisConfig
 from ..models.graphcovis import GraphCoVis
 from ..synthetic import data_record
-from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint, training_lineage
 from .config import TrainConfig
 from .evaluate import BatchModel, evaluate
 
@@ -309,8 +309,10 @@ def train(
 
     model_cfg = cfg.model_config()
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank
+    lineage: list[dict] = []  # the stages before this run, recorded in its checkpoints
     if cfg.kind == "graphcovis" and cfg.init_from:
         model: nn.Module = init_graphcovis(cfg.init_from, model_cfg)
+        lineage = training_lineage(cfg.init_from)
     else:
         model = build_model(cfg.kind, model_cfg.to_dict())
     model.to(device)
@@ -361,6 +363,7 @@ def train(
         torch.set_rng_state(ckpt["rng"])
         start_epoch, step, best = ckpt["epoch"], ckpt["step"], ckpt["best"]
         history = list(ckpt["history"])
+        lineage = ckpt.get("lineage", lineage)  # as when the run started, should init_from have changed since
         cpu_prev = history[-1]["cpu_hours"] * 3600 if history else 0.0
     elif main and last.exists():
         raise FileExistsError(f"{out}: the run folder already holds last.pt; use --resume or another --out")
@@ -445,7 +448,7 @@ def train(
             "kind": cfg.kind, "model_config": model_cfg.to_dict(), "train_config": cfg.to_dict(),
             "model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
             "epoch": epoch + 1, "step": step, "rng": torch.get_rng_state(), "best": best,
-            "history": history, "val": val, "data": trained_on,
+            "history": history, "val": val, "data": trained_on, "lineage": lineage,
         }
         save_checkpoint(last, payload)
         if is_best:

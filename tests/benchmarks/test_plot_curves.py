@@ -63,3 +63,56 @@ def test_checkpoint_metadata_history_reads_like_metrics_csv(tmp_path):
     assert out.is_file()
     (tmp_path / "other.json").write_text(json.dumps({"kind": "graphcovis"}))
     assert plot_curves.main([str(tmp_path / "other.json"), "--out", str(out)]) == 2
+
+
+def _row(e: int, hours: float) -> dict:
+    return {"epoch": e, "cpu_hours": hours, "val_rot_err_mean_deg": 9.0 / e, "val_rot_err_median_deg": 4.0 / e,
+            "val_pos_err_mean_m": 2.0 / e, "val_pos_err_median_m": 1.0 / e, "val_corr_deg": 30.0 / e}
+
+
+def _record_x(monkeypatch) -> list[list[float]]:
+    import matplotlib.axes
+
+    drawn: list[list[float]] = []
+    real_plot = matplotlib.axes.Axes.plot
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot",
+                        lambda self, x, y, **kw: drawn.append(list(x)) or real_plot(self, x, y, **kw))
+    return drawn
+
+
+def test_lineage_draws_the_recorded_earlier_stages_chained(tmp_path, monkeypatch, capsys):
+    import json
+
+    stages = [{"name": "cp", "source": "/r/cp/best.pt", "train_config": {"init_from": ""},
+               "history": [_row(1, 0.1), _row(2, 0.2), _row(3, 0.3)]},
+              {"name": "g1", "source": "/r/g1/best.pt", "train_config": {"init_from": "/r/cp/best.pt"},
+               "history": [_row(1, 0.5), _row(2, 1.0)]}]
+    meta = tmp_path / "graphcovis_cpu.json"
+    meta.write_text(json.dumps({"kind": "graphcovis", "train_config": {"init_from": "/r/g1/best.pt"},
+                                "history": [_row(1, 0.1), _row(2, 0.2)], "lineage": stages}))
+    drawn = _record_x(monkeypatch)
+    plot_curves.plot_runs([meta], tmp_path / "c.png", lineage=True)
+    starts = sorted({round(xs[0], 9) for xs in drawn})
+    assert starts == [0.1, 0.8, 1.4]  # g1 after cp's 0.3 CPU-hours, the shipped stage after g1's 1.0 more
+    assert "not recorded" not in capsys.readouterr().err
+    # a chain whose oldest recorded stage started from a file that was gone: said, not hidden
+    stages[0]["train_config"]["init_from"] = "/gone/best.pt"
+    meta.write_text(json.dumps({"kind": "graphcovis", "history": [_row(1, 0.1)], "lineage": stages}))
+    assert plot_curves.main([str(meta), "--lineage", "--out", str(tmp_path / "d.png")]) == 0
+    assert "/gone/best.pt" in capsys.readouterr().err
+
+
+def test_lineage_of_a_run_folder_reads_its_checkpoint(tmp_path, monkeypatch):
+    from graph_covis_pyg.training import save_checkpoint
+
+    for name, init, hours in (("a", "", 1.0), ("b", str(tmp_path / "a" / "best.pt"), 2.0)):
+        rows = [_row(1, hours)]
+        save_checkpoint(tmp_path / name / "best.pt", {"kind": "graphcovis", "epoch": 1, "history": rows,
+                                                      "train_config": {"init_from": init}})
+        (tmp_path / name / "metrics.csv").write_text(HEADER + "".join(
+            f"{r['epoch']},{r['cpu_hours']},{r['val_rot_err_mean_deg']},{r['val_rot_err_median_deg']},"
+            f"{r['val_pos_err_mean_m']},{r['val_pos_err_median_m']},{r['val_corr_deg']}\n" for r in rows))
+    drawn = _record_x(monkeypatch)
+    # a given twice (itself and as b's earlier stage) is drawn once
+    plot_curves.plot_runs([tmp_path / "a", tmp_path / "b"], tmp_path / "c.png", lineage=True)
+    assert sorted({round(xs[0], 9) for xs in drawn}) == [1.0, 3.0]

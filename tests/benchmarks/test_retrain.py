@@ -15,6 +15,7 @@ from benchmarks import retrain as rt  # noqa: E402
 from benchmarks import zind  # noqa: E402
 from graph_covis_pyg.cli import parse_train_config  # noqa: E402
 from graph_covis_pyg.training import TrainConfig  # noqa: E402
+from graph_covis_pyg.training.checkpoint import file_sha256  # noqa: E402
 
 SHIPPED = REPO / "benchmarks" / "checkpoints"
 #: fields that name this machine's folders, not the recipe
@@ -67,8 +68,8 @@ def test_smoke_retrain_trains_exports_and_evaluates_its_own_checkpoints(tmp_path
     results = json.loads((tmp_path / "out" / "results.json").read_text())
     for kind in zind.KINDS:
         pt, meta = d / "checkpoints" / f"{kind}_cpu.pt", d / "checkpoints" / f"{kind}_cpu.json"
-        assert json.loads(meta.read_text())["sha256"] == zind.sha256(pt)
-        assert results["config"]["checkpoints"][kind]["sha256"] == zind.sha256(pt)
+        assert json.loads(meta.read_text())["sha256"] == file_sha256(pt)
+        assert results["config"]["checkpoints"][kind]["sha256"] == file_sha256(pt)
     assert all(rt.finished(d / "runs" / stage.run_name, 1) for stage in rt.RECIPE)
     gmeta = json.loads((d / "checkpoints" / "graphcovis_cpu.json").read_text())
     assert gmeta["train_config"]["init_from"] == str(d / "runs" / rt.RECIPE[-2].run_name / "best.pt")

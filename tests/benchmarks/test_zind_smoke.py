@@ -22,6 +22,7 @@ from benchmarks import zind  # noqa: E402
 from benchmarks.tables import METHOD_LABELS, METHODS, MIN_BOOTSTRAP_HOMES, PAPER_SOURCE  # noqa: E402
 from graph_covis_pyg.metrics import pose_errors, summarize  # noqa: E402
 from graph_covis_pyg.testing import TINY_MODEL  # noqa: E402
+from graph_covis_pyg.training.checkpoint import file_sha256  # noqa: E402
 
 ZIND_SAMPLE = REPO / "../shared/zind_sample"
 SIZE_NAMES = {3: "Three", 4: "Four", 5: "Five"}
@@ -87,7 +88,7 @@ def test_smoke_writes_tables_and_files(smoke):
         want = stats[(name, "graphcovis")][d["metric"]][d["stat"]] - stats[(name, d["baseline"])][d["metric"]][d["stat"]]
         assert d["value"] == pytest.approx(want, abs=1e-9)  # the difference of the table's own numbers
     sha = res["config"]["checkpoints"]["graphcovis"]["sha256"]
-    assert sha == zind.sha256(res["config"]["checkpoints"]["graphcovis"]["path"])
+    assert sha == file_sha256(res["config"]["checkpoints"]["graphcovis"]["path"])
 
 
 def test_printed_metrics_are_the_metrics_of_the_records(smoke):

@@ -6,7 +6,7 @@ import json
 import pytest
 
 from graph_covis_pyg.synthetic import GENERATOR_VERSION, data_record
-from graph_covis_pyg.training import evaluate, load_checkpoint, load_model, train
+from graph_covis_pyg.training import evaluate, load_checkpoint, load_model, train, training_lineage
 from graph_covis_pyg.training.config import TrainConfig
 from graph_covis_pyg.training.export import export_checkpoint
 from graph_covis_pyg.training.loop import validation_dataset
@@ -131,3 +131,22 @@ def test_export_synthetic_flag_keeps_the_data_s_own_generator_version(tiny_root,
     # data without a manifest: the flag is the only record, with the current generator
     (old / MANIFEST_FILE).unlink()
     assert recorded("--synthetic", "0,10,64") == {**expected, "generator_version": GENERATOR_VERSION}
+
+
+def test_export_keeps_the_lineage_so_a_run_from_the_shipped_file_knows_every_stage(tiny_root, tiny_config, tmp_path):
+    cp = train(tiny_config("covispose", epochs=1), tiny_root, tmp_path / "cp", progress=False)
+    g1 = train(tiny_config("graphcovis", init_from=str(cp), epochs=1), tiny_root, tmp_path / "g1", progress=False)
+    shipped = tmp_path / "ship" / "graphcovis_cpu.pt"
+    meta = export_checkpoint(g1, shipped, data_root=tiny_root)
+    assert [st["name"] for st in meta["lineage"]] == ["cp"]
+    assert meta["lineage"][0]["history"] == load_checkpoint(cp)["history"]
+    ckpt = load_checkpoint(shipped)
+    assert ckpt["lineage"] == meta["lineage"] and ckpt["history"] == load_checkpoint(g1)["history"]
+    # the run folders go; a new stage from the shipped file still knows the whole chain
+    for f in (cp, g1):
+        f.unlink()
+    shipped.with_suffix(".json").unlink()
+    g2 = train(tiny_config("graphcovis", init_from=str(shipped), epochs=1), tiny_root, tmp_path / "g2", progress=False)
+    stages = training_lineage(g2)
+    assert [st["name"] for st in stages] == ["cp", "graphcovis_cpu", "g2"]
+    assert [len(st["history"]) for st in stages] == [1, 1, 1]

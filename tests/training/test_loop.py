@@ -109,6 +109,12 @@ def test_init_from_a_graphcovis_checkpoint_continues_its_weights(tiny_root, tiny
     for (n, a), (_, b) in zip(start.state_dict().items(), first.state_dict().items()):
         assert torch.equal(a, b), n
     g2 = train(cfg, tiny_root, tmp_path / "g2", progress=False)
+    # each checkpoint records the stages its weights came from, with their histories
+    lineage = load_checkpoint(g2)["lineage"]
+    assert [(st["name"], st["kind"]) for st in lineage] == [("cp", "covispose"), ("g1", "graphcovis")]
+    assert lineage[0]["history"] == load_checkpoint(cp)["history"]
+    assert lineage[1]["history"] == load_checkpoint(g1)["history"] and lineage[1]["train_config"]["init_from"] == str(cp)
+    assert load_checkpoint(cp)["lineage"] == []
     second = load_model(g2, kind="graphcovis")
     pose_w = [n for n, _ in second.named_parameters() if n.startswith("pose_decoder.")]
     p1, p2 = dict(first.named_parameters()), dict(second.named_parameters())
