@@ -132,9 +132,10 @@ def metadata_beside(path: str | os.PathLike) -> dict[str, Any] | None:
 
 
 def stage_name(path: str | os.PathLike) -> str:
-    """A training stage's name: its run folder for a run's ``best.pt`` / ``last.pt``, else the file's stem."""
+    """A training stage's name: its run folder for a run's ``best.pt`` / ``last.pt``, else the
+    file's folder and stem (``shipped-br20b/graphcovis_cpu``: exported files share their names)."""
     path = Path(path)
-    return path.parent.name if path.name in ("best.pt", "last.pt") else path.stem
+    return path.parent.name if path.name in ("best.pt", "last.pt") else f"{path.parent.name}/{path.stem}"
 
 
 def training_lineage(path: str | os.PathLike, *, _seen: frozenset[Path] = frozenset()) -> list[dict[str, Any]]:

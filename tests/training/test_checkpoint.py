@@ -54,7 +54,7 @@ def test_an_exported_file_without_history_takes_it_from_its_metadata(tmp_path):
     shipped.with_suffix(".json").write_text(json.dumps(meta))
     assert metadata_beside(shipped) == meta
     stages = training_lineage(shipped)
-    assert [(s["name"], s["epoch"]) for s in stages] == [("a", 2), ("graphcovis_cpu", 4)]
+    assert [(s["name"], s["epoch"]) for s in stages] == [("a", 2), ("ship/graphcovis_cpu", 4)]
     assert stages[1]["history"] == _rows(4, 1.0)
     # metadata of another file (another sha256) is not used
     shipped.with_suffix(".json").write_text(json.dumps({**meta, "sha256": "0" * 64}))
@@ -63,7 +63,7 @@ def test_an_exported_file_without_history_takes_it_from_its_metadata(tmp_path):
 
 def test_stage_names_and_cycles(tmp_path):
     assert stage_name(tmp_path / "run7" / "best.pt") == "run7"
-    assert stage_name(tmp_path / "ship" / "covispose_cpu.pt") == "covispose_cpu"
+    assert stage_name(tmp_path / "ship" / "covispose_cpu.pt") == "ship/covispose_cpu"
     # a checkpoint whose init_from names itself (a folder trained again from its own best.pt)
     p = tmp_path / "r" / "best.pt"
     _stage(p, init_from=str(p))

@@ -148,5 +148,5 @@ def test_export_keeps_the_lineage_so_a_run_from_the_shipped_file_knows_every_sta
     shipped.with_suffix(".json").unlink()
     g2 = train(tiny_config("graphcovis", init_from=str(shipped), epochs=1), tiny_root, tmp_path / "g2", progress=False)
     stages = training_lineage(g2)
-    assert [st["name"] for st in stages] == ["cp", "graphcovis_cpu", "g2"]
+    assert [st["name"] for st in stages] == ["cp", "ship/graphcovis_cpu", "g2"]
     assert [len(st["history"]) for st in stages] == [1, 1, 1]
