@@ -107,6 +107,9 @@ RECIPE: tuple[Stage, ...] = (
     low_rate_schedule("graphcovis-br10b", "graphcovis-br20", "--set", "loss.beta_nt=0.1", "--set", "loss.beta_r=2.0", epochs=12),
     # and a full low-rate schedule at the same weights
     low_rate_schedule("graphcovis-br20", "graphcovis-br20b", "--set", "loss.beta_nt=0.1", "--set", "loss.beta_r=2.0"),
+    # and one more full low-rate schedule at the same weights (shipped: started from br20b's
+    # float16 export, as br20b's float32 best.pt was lost between sessions)
+    low_rate_schedule("graphcovis-br20b", "graphcovis-br20c", "--set", "loss.beta_nt=0.1", "--set", "loss.beta_r=2.0"),
 )
 
 
