@@ -48,7 +48,8 @@ def _readable(run: Path) -> bool:
 
 
 def _name(run: Path) -> str:
-    return run.stem if run.suffix == ".json" else run.name
+    """A run folder's name, or an exported file's folder and stem (as lineage stages are named)."""
+    return f"{run.resolve().parent.name}/{run.stem}" if run.suffix == ".json" else run.name
 
 
 def _numeric(rows: list[dict]) -> list[dict[str, float]]:
