@@ -66,8 +66,9 @@ def read_lineage(run: Path) -> tuple[list[tuple[str, list[dict[str, float]], str
     source checkpoint)``, and where the record stops short (the oldest stage's ``init_from``: a file that was gone when
     the lineage was recorded; ``""`` when the chain starts from scratch)."""
     if run.suffix == ".json":
-        stages = json.loads(run.read_text()).get("lineage") or []
-        start = json.loads(run.read_text()).get("train_config", {}).get("init_from", "")
+        meta = json.loads(run.read_text())
+        stages = meta.get("lineage") or []
+        start = meta.get("train_config", {}).get("init_from", "")
     else:
         from graph_covis_pyg.training import training_lineage
 

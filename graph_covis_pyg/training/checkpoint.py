@@ -138,7 +138,9 @@ def stage_name(path: str | os.PathLike) -> str:
     return path.parent.name if path.name in ("best.pt", "last.pt") else f"{path.parent.name}/{path.stem}"
 
 
-def training_lineage(path: str | os.PathLike, *, _seen: frozenset[Path] = frozenset()) -> list[dict[str, Any]]:
+def training_lineage(
+    path: str | os.PathLike, *, ckpt: dict[str, Any] | None = None, _seen: frozenset[Path] = frozenset()
+) -> list[dict[str, Any]]:
     """Every training stage that made the weights in checkpoint ``path``, oldest first, ``path``'s own last.
 
     A stage is ``{"name", "source", "kind", "epoch", "train_config", "history"}``: the run (see
@@ -151,11 +153,13 @@ def training_lineage(path: str | os.PathLike, *, _seen: frozenset[Path] = frozen
     gone), the oldest stage returned has a non-empty ``train_config["init_from"]``: the chain is
     known only from there.
 
+    ``ckpt``, when given, is ``path`` already loaded (:func:`load_checkpoint`), so that it is not read twice.
+
     Raises:
         FileNotFoundError, CheckpointError: as :func:`load_checkpoint`, for ``path`` itself.
     """
     path = Path(path).resolve()
-    ckpt = load_checkpoint(path)
+    ckpt = ckpt if ckpt is not None else load_checkpoint(path)
     history, earlier = ckpt.get("history"), ckpt.get("lineage")
     if history is None or earlier is None:
         meta = metadata_beside(path) or {}

@@ -64,7 +64,7 @@ def export_checkpoint(
     val = evaluate(model, validation_dataset(cfg, data_root), batch_size=cfg.batch_size)
     data = data or ckpt.get("data") or data_record(data_root)
     history = ckpt.get("history", [])
-    lineage = training_lineage(src)[:-1]  # the stages before this run, should their run folders go
+    lineage = training_lineage(src, ckpt=ckpt)[:-1]  # the stages before this run, should their run folders go
     payload = {"kind": ckpt["kind"], "model_config": ckpt["model_config"], "train_config": ckpt["train_config"],
                "model": weights, "val": val, "epoch": ckpt["epoch"], "step": ckpt["step"], "data": data,
                "history": history, "lineage": lineage}
