@@ -72,7 +72,11 @@ def read_lineage(run: Path) -> tuple[list[tuple[str, list[dict[str, float]], str
     else:
         from graph_covis_pyg.training import training_lineage
 
-        ckpt = run / "best.pt" if (run / "best.pt").is_file() else run / "last.pt"
+        ckpt = next((c for c in (run / "best.pt", run / "last.pt") if c.is_file()), None)
+        if ckpt is None:  # metrics.csv alone (a copied folder, a run stopped before its first checkpoint)
+            print(f"plot_curves: {run.name}: no best.pt or last.pt, so no earlier stages are known; "
+                  "drawing its own curve only", file=sys.stderr)
+            return [], ""
         *stages, own = training_lineage(ckpt)
         start = own["train_config"].get("init_from", "")
     if stages:

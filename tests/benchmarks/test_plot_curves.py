@@ -116,3 +116,13 @@ def test_lineage_of_a_run_folder_reads_its_checkpoint(tmp_path, monkeypatch):
     # a given twice (itself and as b's earlier stage) is drawn once
     plot_curves.plot_runs([tmp_path / "a", tmp_path / "b"], tmp_path / "c.png", lineage=True)
     assert sorted({round(xs[0], 9) for xs in drawn}) == [1.0, 3.0]
+
+
+def test_lineage_of_a_run_folder_without_checkpoints_draws_its_own_curve(tmp_path, monkeypatch, capsys):
+    run = tmp_path / "a"
+    run.mkdir()
+    (run / "metrics.csv").write_text(HEADER + "1,0.5,10,5,1,0.5,20\n2,1.5,8,4,0.8,0.4,15\n")
+    drawn = _record_x(monkeypatch)
+    assert plot_curves.main([str(run), "--lineage", "--out", str(tmp_path / "c.png")]) == 0
+    assert {tuple(round(x, 9) for x in xs) for xs in drawn} == {(0.5, 1.5)}
+    assert "no best.pt or last.pt" in capsys.readouterr().err
