@@ -69,28 +69,31 @@ def build_model(kind: str, model_config: dict[str, Any]) -> nn.Module:
     raise ValueError(f"unknown model kind {kind!r}; expected 'covispose' or 'graphcovis'")
 
 
-def load_model(path: str | os.PathLike, kind: str | None = None) -> nn.Module:
-    """A trained model from a checkpoint (``best.pt``/``last.pt`` or a shipped file), in eval mode."""
-    ckpt = load_checkpoint(path, kind=kind)
+def load_model(path: str | os.PathLike, kind: str | None = None, *, ckpt: dict | None = None) -> nn.Module:
+    """A trained model from a checkpoint (``best.pt``/``last.pt`` or a shipped file), in eval mode.
+
+    ``ckpt``, when given, is ``path`` already loaded with :func:`load_checkpoint`, so that it is not read again.
+    """
+    ckpt = ckpt if ckpt is not None else load_checkpoint(path, kind=kind)
     model = build_model(ckpt["kind"], ckpt["model_config"])
     model.load_state_dict(ckpt["model"])
     return model.eval()
 
 
-def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig) -> GraphCoVis:
+def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig, *, ckpt: dict | None = None) -> GraphCoVis:
     """A Graph-CoVis to train, started from the checkpoint ``path`` (``TrainConfig.init_from``).
 
     A CoVisPose checkpoint gives ψ, the EFMs, the segment embeddings and the dense head
     (:meth:`GraphCoVis.from_covispose`; the node and pose modules start fresh). A Graph-CoVis
     checkpoint gives every weight, to train further (a new schedule on a trained model); its
     model config must equal ``model_cfg`` but for the loss weights (``loss.*``), which a new
-    schedule may change: the model returned carries ``model_cfg``.
+    schedule may change: the model returned carries ``model_cfg``. ``ckpt``: as in :func:`load_model`.
 
     Raises:
         ValueError: a Graph-CoVis checkpoint whose model config differs from ``model_cfg`` outside
             ``loss`` (the message names the fields).
     """
-    src = load_model(path)
+    src = load_model(path, ckpt=ckpt)
     if isinstance(src, GraphCoVis):
         differ = [k for k in _differing_keys(src.cfg.to_dict(), model_cfg.to_dict()) if not k.startswith("loss.")]
         if differ:
@@ -311,8 +314,9 @@ def train(
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank
     lineage: list[dict] = []  # the stages before this run, recorded in its checkpoints
     if cfg.kind == "graphcovis" and cfg.init_from:
-        model: nn.Module = init_graphcovis(cfg.init_from, model_cfg)
-        lineage = training_lineage(cfg.init_from)
+        init_ckpt = load_checkpoint(cfg.init_from)  # read once for the weights and the lineage
+        model: nn.Module = init_graphcovis(cfg.init_from, model_cfg, ckpt=init_ckpt)
+        lineage = training_lineage(cfg.init_from, ckpt=init_ckpt)
     else:
         model = build_model(cfg.kind, model_cfg.to_dict())
     model.to(device)

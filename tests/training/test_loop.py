@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -108,7 +109,18 @@ def test_init_from_a_graphcovis_checkpoint_continues_its_weights(tiny_root, tiny
     # every weight comes from the Graph-CoVis checkpoint, the node and pose modules included
     for (n, a), (_, b) in zip(start.state_dict().items(), first.state_dict().items()):
         assert torch.equal(a, b), n
-    g2 = train(cfg, tiny_root, tmp_path / "g2", progress=False)
+    from graph_covis_pyg.training import checkpoint as checkpoint_mod
+
+    reads: list[str] = []
+
+    def counting(read):
+        return lambda path, *a, **kw: reads.append(str(path)) or read(path, *a, **kw)
+
+    with pytest.MonkeyPatch.context() as mp:  # the init checkpoint is read once, for weights and lineage
+        mp.setattr(loop_mod, "load_checkpoint", counting(loop_mod.load_checkpoint))
+        mp.setattr(checkpoint_mod, "load_checkpoint", counting(checkpoint_mod.load_checkpoint))
+        g2 = train(cfg, tiny_root, tmp_path / "g2", progress=False)
+    assert [Path(r).resolve() for r in reads].count(Path(g1).resolve()) == 1, reads
     # each checkpoint records the stages its weights came from, with their histories
     lineage = load_checkpoint(g2)["lineage"]
     assert [(st["name"], st["kind"]) for st in lineage] == [("cp", "covispose"), ("g1", "graphcovis")]
