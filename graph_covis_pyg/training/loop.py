@@ -72,7 +72,8 @@ def build_model(kind: str, model_config: dict[str, Any]) -> nn.Module:
 def load_model(path: str | os.PathLike, kind: str | None = None, *, ckpt: dict | None = None) -> nn.Module:
     """A trained model from a checkpoint (``best.pt``/``last.pt`` or a shipped file), in eval mode.
 
-    ``ckpt``, when given, is ``path`` already loaded with :func:`load_checkpoint`, so that it is not read again.
+    ``ckpt``, when given, is ``path`` already loaded with :func:`load_checkpoint`, so that it is not
+    read again (``kind`` is then the caller's to have checked).
     """
     ckpt = ckpt if ckpt is not None else load_checkpoint(path, kind=kind)
     model = build_model(ckpt["kind"], ckpt["model_config"])
