@@ -43,6 +43,8 @@ def _train_parser(sub) -> None:
     p.add_argument("--lr", type=float)
     p.add_argument("--warmup-steps", type=int)
     p.add_argument("--val-groups", type=int, dest="val_groups_per_size")
+    p.add_argument("--group-sizes", type=_int_list, metavar="N,N,...",
+                   help="Graph-CoVis: group sizes to train and validate on (default 3,4,5)")
     p.add_argument("--workers", type=int, dest="num_workers")
     p.add_argument("--seed", type=int)
     p.add_argument("--image-cache", help="folder for decoded images shared across runs")
@@ -53,6 +55,13 @@ def _train_parser(sub) -> None:
     p.add_argument("--config", help="TrainConfig JSON file (flags override it)")
     p.add_argument("--max-steps-per-epoch", type=int, help=argparse.SUPPRESS)
     p.add_argument("--no-progress", action="store_true")
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        return [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers such as 3,4,5, got {text!r}") from None
 
 
 def _parse_overrides(items: list[str]) -> dict:
@@ -86,7 +95,7 @@ def train_config_from_args(args: argparse.Namespace):
     base["kind"] = args.kind
     base["preset"] = args.preset
     for name in ("epochs", "epoch_size", "batch_size", "lr", "warmup_steps", "val_groups_per_size",
-                 "num_workers", "seed", "image_cache", "bf16", "channels_last", "init_lr_scale"):
+                 "num_workers", "seed", "image_cache", "bf16", "channels_last", "init_lr_scale", "group_sizes"):
         v = getattr(args, name)
         if v is not None:
             base[name] = v

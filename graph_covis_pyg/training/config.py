@@ -72,6 +72,9 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name}: must be >= 1, got {getattr(self, name)}")
         if self.lr <= 0:
             raise ValueError(f"TrainConfig.lr: must be > 0, got {self.lr}")
+        if not self.group_sizes or any(int(n) < 2 for n in self.group_sizes) \
+                or len(set(self.group_sizes)) != len(self.group_sizes):
+            raise ValueError(f"TrainConfig.group_sizes: expected distinct sizes >= 2, got {self.group_sizes}")
         if not 0 < self.init_lr_scale <= 1:
             raise ValueError(f"TrainConfig.init_lr_scale: must be in (0, 1], got {self.init_lr_scale}")
 

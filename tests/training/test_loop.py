@@ -218,3 +218,27 @@ def test_bf16_autocast_supported_reads_the_device():
     assert loop_mod.bf16_autocast_supported(torch.device("meta")) is False
     if torch.backends.cpu.get_cpu_capability() in ("AVX2", "DEFAULT", "NO AVX"):  # no AVX-512: reference bf16
         assert loop_mod.bf16_autocast_supported(torch.device("cpu")) is False
+
+
+def test_group_sizes_flag_reaches_the_config_and_the_drawn_groups(tiny_root, tiny_config, tmp_path, monkeypatch):
+    from graph_covis_pyg.cli import UsageError, parse_train_config
+
+    base = ["train", "graphcovis", "--data", "d", "--out", "o"]
+    assert parse_train_config(base + ["--group-sizes", "3,4,5,6"]).group_sizes == [3, 4, 5, 6]
+    assert parse_train_config(base).group_sizes == [3, 4, 5]  # the default is untouched
+    for bad in ("3,1", "4,4"):
+        with pytest.raises(UsageError, match="group_sizes"):
+            parse_train_config(base + ["--group-sizes", bad])
+    with pytest.raises(SystemExit):  # argparse: not integers
+        parse_train_config(base + ["--group-sizes", "three"])
+    # the sizes trained and validated on are the ones asked for
+    seen = []
+
+    class Recording(loop_mod.GroupDataset):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            seen.append((kw["mode"], self.group_sizes))
+
+    monkeypatch.setattr(loop_mod, "GroupDataset", Recording)
+    train(tiny_config("graphcovis", epochs=1, group_sizes=[3, 2]), tiny_root, tmp_path / "run", progress=False)
+    assert sorted(seen) == [("eval", (2, 3)), ("train", (2, 3))]
