@@ -97,7 +97,12 @@ class TrainConfig:
     def model_config(self) -> CoVisPoseConfig | GraphCoVisConfig:
         """The preset's model config with :attr:`model_overrides` applied."""
         cls = CoVisPoseConfig if self.kind == "covispose" else GraphCoVisConfig
-        return cls.from_dict(merge_nested(cls.preset(self.preset).to_dict(), self.model_overrides))
+        cfg = cls.from_dict(merge_nested(cls.preset(self.preset).to_dict(), self.model_overrides))
+        if self.kind == "graphcovis" and max(self.group_sizes) > cfg.max_nodes:
+            raise ValueError(f"TrainConfig.group_sizes: {self.group_sizes} has groups larger than the model's "
+                             f"max_nodes={cfg.max_nodes} (its node-identity embedding); use sizes up to "
+                             f"{cfg.max_nodes} or a model with --set max_nodes=N")
+        return cfg
 
 
 def merge_nested(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

@@ -224,9 +224,11 @@ def test_group_sizes_flag_reaches_the_config_and_the_drawn_groups(tiny_root, tin
     from graph_covis_pyg.cli import UsageError, parse_train_config
 
     base = ["train", "graphcovis", "--data", "d", "--out", "o"]
-    assert parse_train_config(base + ["--group-sizes", "3,4,5,6"]).group_sizes == [3, 4, 5, 6]
+    assert parse_train_config(base + ["--group-sizes", "4,5"]).group_sizes == [4, 5]
+    six = base + ["--group-sizes", "3,4,5,6", "--set", "max_nodes=6"]
+    assert parse_train_config(six).group_sizes == [3, 4, 5, 6]
     assert parse_train_config(base).group_sizes == [3, 4, 5]  # the default is untouched
-    for bad in ("3,1", "4,4"):
+    for bad in ("3,1", "4,4", "3,4,5,6"):  # 6: above the cpu model's max_nodes=5
         with pytest.raises(UsageError, match="group_sizes"):
             parse_train_config(base + ["--group-sizes", bad])
     with pytest.raises(SystemExit):  # argparse: not integers
