@@ -21,7 +21,8 @@ class TrainConfig:
         lr, weight_decay, adam_eps: AdamW.
         warmup_steps: linear warm-up, then cosine decay to ``lr * min_lr_ratio`` at the last step.
         grad_clip: gradient norm clip (0 disables).
-        group_sizes: sizes drawn for Graph-CoVis (CoVisPose always uses pairs).
+        group_sizes: sizes drawn for Graph-CoVis, in training and validation (distinct, 2 to the
+            model's ``max_nodes``; CoVisPose always uses pairs).
         min_pair_score: CoVisPose pairs must be co-visible above this ground-truth score.
         val_groups_per_size: fixed validation groups per size (pairs for CoVisPose).
         bf16: ``torch.autocast`` in bfloat16 where the device has fast bf16 kernels (AMX or AVX-512
