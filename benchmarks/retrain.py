@@ -111,6 +111,9 @@ RECIPE: tuple[Stage, ...] = (
     # and one more full low-rate schedule at the same weights (shipped: started from br20b's
     # float16 export, as br20b's float32 best.pt was lost between sessions)
     low_rate_schedule("graphcovis-br20b", "graphcovis-br20c", "--set", "loss.beta_nt=0.1", "--set", "loss.beta_r=2.0"),
+    # and 12 epochs of 1,536 groups of 4 and 5 only (shipped: started from br20c's float16 export)
+    low_rate_schedule("graphcovis-br20c", "graphcovis-g45", "--set", "loss.beta_nt=0.1", "--set", "loss.beta_r=2.0",
+                      "--group-sizes", "4,5", "--epoch-size", "1536", epochs=12),
 )
 
 
