@@ -52,6 +52,29 @@ def _name(run: Path) -> str:
     return f"{run.resolve().parent.name}/{run.stem}" if run.suffix == ".json" else run.name
 
 
+def _groups(cfg: dict) -> str:
+    """What a stage validates on, from its train config: ``"pairs"`` or ``"groups of 3-5"``
+    (stages validated on other group sizes have other val groups: their values are not comparable)."""
+    if not cfg:
+        return ""
+    if cfg.get("kind") == "covispose":
+        return "pairs"
+    sizes = sorted(cfg.get("group_sizes") or [3, 4, 5])  # the default before configs recorded it
+    if sizes == list(range(sizes[0], sizes[-1] + 1)) and len(sizes) > 2:
+        return f"groups of {sizes[0]}-{sizes[-1]}"
+    return "groups of " + ", ".join(map(str, sizes))
+
+
+def _train_config(run: Path) -> dict:
+    """The train config a run folder (``train_config.json``) or exported metadata records, or ``{}``."""
+    try:
+        if run.suffix == ".json":
+            return json.loads(run.read_text()).get("train_config") or {}
+        return json.loads((run / "train_config.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 def _numeric(rows: list[dict]) -> list[dict[str, float]]:
     return [{k: float(v) for k, v in row.items() if isinstance(v, (int, float))} for row in rows]
 
@@ -61,9 +84,9 @@ def _source(run: Path) -> str:
     return str((run.with_suffix(".pt") if run.suffix == ".json" else run / "best.pt").resolve())
 
 
-def read_lineage(run: Path) -> tuple[list[tuple[str, list[dict[str, float]], str]], str]:
+def read_lineage(run: Path) -> tuple[list[tuple[str, list[dict[str, float]], str, str]], str]:
     """The stages before ``run`` that its checkpoint records, oldest first, as ``(name, rows,
-    source checkpoint)``, and where the record stops short (the oldest stage's ``init_from``: a file that was gone when
+    source checkpoint, what it validates on)``, and where the record stops short (the oldest stage's ``init_from``: a file that was gone when
     the lineage was recorded; ``""`` when the chain starts from scratch)."""
     if run.suffix == ".json":
         meta = json.loads(run.read_text())
@@ -81,25 +104,28 @@ def read_lineage(run: Path) -> tuple[list[tuple[str, list[dict[str, float]], str
         start = own["train_config"].get("init_from", "")
     if stages:
         start = stages[0]["train_config"].get("init_from", "")
-    return [(st["name"], _numeric(st["history"]), st["source"]) for st in stages if st.get("history")], start
+    return [(st["name"], _numeric(st["history"]), st["source"], _groups(st.get("train_config") or {}))
+            for st in stages if st.get("history")], start
 
 
 def plot_runs(runs: list[Path], out: Path, chain: bool = False, lineage: bool = False) -> Path:
     """One panel per :data:`PANELS` entry, a line per run (mean solid, median dashed); with
-    ``lineage``, each run's recorded earlier stages first (:func:`read_lineage`), chained."""
-    curves: list[tuple[str, list[dict[str, float]], str]] = []
+    ``lineage``, each run's recorded earlier stages first (:func:`read_lineage`), chained. The
+    legend names what each Graph-CoVis stage validates on (:func:`_groups`)."""
+    curves: list[tuple[str, list[dict[str, float]], str, str]] = []
     for run in runs:
         if lineage:
             stages, start = read_lineage(run)
             if start:
                 print(f"plot_curves: {_name(run)}: the stages before {stages[0][0] if stages else _name(run)} "
                       f"are not recorded ({start} was gone); CPU-hours count from there", file=sys.stderr)
-            curves += [c for c in stages if c[2] not in {src for *_, src in curves}]
-        if _source(run) not in {src for *_, src in curves}:
-            curves.append((_name(run), read_metrics(run), _source(run)))
+            curves += [c for c in stages if c[2] not in {k[2] for k in curves}]
+        if _source(run) not in {k[2] for k in curves}:
+            curves.append((_name(run), read_metrics(run), _source(run), _groups(_train_config(run))))
     fig, axes = new_figure(ncols=len(PANELS), size=4.5)
     offset = 0.0
-    for name, rows, _ in curves:
+    for name, rows, _, groups in curves:
+        name = f"{name}, {groups}" if groups else name
         x = [offset + r["cpu_hours"] for r in rows]
         if chain or lineage:
             offset = x[-1]

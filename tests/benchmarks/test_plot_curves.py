@@ -126,3 +126,24 @@ def test_lineage_of_a_run_folder_without_checkpoints_draws_its_own_curve(tmp_pat
     assert plot_curves.main([str(run), "--lineage", "--out", str(tmp_path / "c.png")]) == 0
     assert {tuple(round(x, 9) for x in xs) for xs in drawn} == {(0.5, 1.5)}
     assert "no best.pt or last.pt" in capsys.readouterr().err
+
+
+def test_the_legend_says_what_each_stage_validates_on(tmp_path, monkeypatch):
+    import json
+
+    stages = [{"name": "cp", "source": "/r/cp/best.pt", "train_config": {"kind": "covispose", "init_from": ""},
+               "history": [_row(1, 0.1)]},
+              {"name": "g1", "source": "/r/g1/best.pt",
+               "train_config": {"kind": "graphcovis", "group_sizes": [3, 4, 5], "init_from": "/r/cp/best.pt"},
+               "history": [_row(1, 0.5)]}]
+    meta = tmp_path / "graphcovis_cpu.json"
+    meta.write_text(json.dumps({"kind": "graphcovis", "history": [_row(1, 0.1)], "lineage": stages,
+                                "train_config": {"kind": "graphcovis", "group_sizes": [4, 5],
+                                                 "init_from": "/r/g1/best.pt"}}))
+    saved = []
+    monkeypatch.setattr(plot_curves, "save_figure", lambda fig, out: saved.append(fig) or out)
+    plot_curves.plot_runs([meta], tmp_path / "c.png", lineage=True)
+    labels = [t.get_text() for t in saved[0].axes[0].get_legend().get_texts()]
+    assert labels == ["cp, pairs (mean)", "cp, pairs (median)", "g1, groups of 3-5 (mean)",
+                      "g1, groups of 3-5 (median)", f"{tmp_path.name}/graphcovis_cpu, groups of 4, 5 (mean)",
+                      f"{tmp_path.name}/graphcovis_cpu, groups of 4, 5 (median)"]
