@@ -45,6 +45,9 @@ def _train_parser(sub) -> None:
     p.add_argument("--val-groups", type=int, dest="val_groups_per_size")
     p.add_argument("--group-sizes", type=_int_list, metavar="N,N,...",
                    help="Graph-CoVis: group sizes to train and validate on (default 3,4,5)")
+    p.add_argument("--val-group-sizes", type=_int_list, metavar="N,N,...",
+                   help="Graph-CoVis: group sizes to validate on (and pick best.pt by), when they "
+                        "differ from --group-sizes")
     p.add_argument("--workers", type=int, dest="num_workers")
     p.add_argument("--seed", type=int)
     p.add_argument("--image-cache", help="folder for decoded images shared across runs")
@@ -95,7 +98,8 @@ def train_config_from_args(args: argparse.Namespace):
     base["kind"] = args.kind
     base["preset"] = args.preset
     for name in ("epochs", "epoch_size", "batch_size", "lr", "warmup_steps", "val_groups_per_size",
-                 "num_workers", "seed", "image_cache", "bf16", "channels_last", "init_lr_scale", "group_sizes"):
+                 "num_workers", "seed", "image_cache", "bf16", "channels_last", "init_lr_scale", "group_sizes",
+                 "val_group_sizes"):
         v = getattr(args, name)
         if v is not None:
             base[name] = v

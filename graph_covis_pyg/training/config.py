@@ -23,6 +23,8 @@ class TrainConfig:
         grad_clip: gradient norm clip (0 disables).
         group_sizes: sizes drawn for Graph-CoVis, in training and validation (distinct, 2 to the
             model's ``max_nodes``; CoVisPose always uses pairs).
+        val_group_sizes: Graph-CoVis validation sizes when they differ from ``group_sizes``
+            (``None``: the same), e.g. train on 4 and 5 but pick the best epoch on 3 to 5.
         min_pair_score: CoVisPose pairs must be co-visible above this ground-truth score.
         val_groups_per_size: fixed validation groups per size (pairs for CoVisPose).
         bf16: ``torch.autocast`` in bfloat16 where the device has fast bf16 kernels (AMX or AVX-512
@@ -54,6 +56,7 @@ class TrainConfig:
     min_lr_ratio: float = 0.05
     grad_clip: float = 1.0
     group_sizes: list[int] = field(default_factory=lambda: [3, 4, 5])
+    val_group_sizes: list[int] | None = None
     min_pair_score: float = 0.1
     val_groups_per_size: int = 64
     bf16: bool = True
@@ -73,9 +76,14 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name}: must be >= 1, got {getattr(self, name)}")
         if self.lr <= 0:
             raise ValueError(f"TrainConfig.lr: must be > 0, got {self.lr}")
-        if not self.group_sizes or any(int(n) < 2 for n in self.group_sizes) \
-                or len(set(self.group_sizes)) != len(self.group_sizes):
-            raise ValueError(f"TrainConfig.group_sizes: expected distinct sizes >= 2, got {self.group_sizes}")
+        for name in ("group_sizes", "val_group_sizes"):
+            sizes = getattr(self, name)
+            if sizes is None and name == "val_group_sizes":
+                continue
+            if not sizes or any(int(n) < 2 for n in sizes) or len(set(sizes)) != len(sizes):
+                raise ValueError(f"TrainConfig.{name}: expected distinct sizes >= 2, got {sizes}")
+        if self.val_group_sizes is not None and self.kind == "covispose":
+            raise ValueError("TrainConfig.val_group_sizes: Graph-CoVis only (CoVisPose validates on pairs)")
         if not 0 < self.init_lr_scale <= 1:
             raise ValueError(f"TrainConfig.init_lr_scale: must be in (0, 1], got {self.init_lr_scale}")
 
@@ -95,14 +103,20 @@ class TrainConfig:
         """Group sizes this stage trains on (pairs for CoVisPose)."""
         return (2,) if self.kind == "covispose" else tuple(self.group_sizes)
 
+    @property
+    def val_sizes(self) -> tuple[int, ...]:
+        """Group sizes this stage validates on: ``val_group_sizes``, else :attr:`sizes`."""
+        return self.sizes if self.val_group_sizes is None else tuple(self.val_group_sizes)
+
     def model_config(self) -> CoVisPoseConfig | GraphCoVisConfig:
         """The preset's model config with :attr:`model_overrides` applied."""
         cls = CoVisPoseConfig if self.kind == "covispose" else GraphCoVisConfig
         cfg = cls.from_dict(merge_nested(cls.preset(self.preset).to_dict(), self.model_overrides))
-        if self.kind == "graphcovis" and max(self.group_sizes) > cfg.max_nodes:
-            raise ValueError(f"TrainConfig.group_sizes: {self.group_sizes} has groups larger than the model's "
-                             f"max_nodes={cfg.max_nodes} (its node-identity embedding); use sizes up to "
-                             f"{cfg.max_nodes} or a model with --set max_nodes=N")
+        for name, sizes in (("group_sizes", self.group_sizes), ("val_group_sizes", self.val_group_sizes)):
+            if self.kind == "graphcovis" and sizes and max(sizes) > cfg.max_nodes:
+                raise ValueError(f"TrainConfig.{name}: {sizes} has groups larger than the model's "
+                                 f"max_nodes={cfg.max_nodes} (its node-identity embedding); use sizes up to "
+                                 f"{cfg.max_nodes} or a model with --set max_nodes=N")
         return cfg
 
 

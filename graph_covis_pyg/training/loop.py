@@ -125,8 +125,8 @@ def validation_dataset(cfg: TrainConfig, data_root: str | os.PathLike, cache: Im
     feat = cfg.model_config().feature
     cache = cache if cache is not None else ImageCache(feat.image_height, cfg.image_cache or None)
     return GroupDataset(
-        load_split_spaces(data_root, "val", min_panos=min(cfg.sizes)), feat.num_columns, cache,
-        group_sizes=cfg.sizes, mode="eval", groups_per_size=cfg.val_groups_per_size,
+        load_split_spaces(data_root, "val", min_panos=min(cfg.val_sizes)), feat.num_columns, cache,
+        group_sizes=cfg.val_sizes, mode="eval", groups_per_size=cfg.val_groups_per_size,
         min_pair_score=cfg.min_pair_score if cfg.kind == "covispose" else None, seed=cfg.seed,
     )
 

@@ -147,3 +147,6 @@ def test_the_legend_says_what_each_stage_validates_on(tmp_path, monkeypatch):
     assert labels == ["cp, pairs (mean)", "cp, pairs (median)", "g1, groups of 3-5 (mean)",
                       "g1, groups of 3-5 (median)", f"{tmp_path.name}/graphcovis_cpu, groups of 4, 5 (mean)",
                       f"{tmp_path.name}/graphcovis_cpu, groups of 4, 5 (median)"]
+    # a stage validated on other sizes than it trained on is labelled by its validation groups
+    assert plot_curves._groups({"kind": "graphcovis", "group_sizes": [4, 5], "val_group_sizes": [3, 4, 5]}) \
+        == "groups of 3-5"

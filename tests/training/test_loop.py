@@ -244,3 +244,35 @@ def test_group_sizes_flag_reaches_the_config_and_the_drawn_groups(tiny_root, tin
     monkeypatch.setattr(loop_mod, "GroupDataset", Recording)
     train(tiny_config("graphcovis", epochs=1, group_sizes=[3, 2]), tiny_root, tmp_path / "run", progress=False)
     assert sorted(seen) == [("eval", (2, 3)), ("train", (2, 3))]
+
+
+def test_val_group_sizes_choose_the_validation_groups_and_best_pt(tiny_root, tiny_config, tmp_path, monkeypatch):
+    from graph_covis_pyg.cli import UsageError, parse_train_config
+    from graph_covis_pyg.training import evaluate_checkpoint
+
+    base = ["train", "graphcovis", "--data", "d", "--out", "o"]
+    cfg = parse_train_config(base + ["--group-sizes", "4,5", "--val-group-sizes", "3,4,5"])
+    assert (cfg.sizes, cfg.val_sizes) == ((4, 5), (3, 4, 5))
+    assert parse_train_config(base + ["--group-sizes", "4,5"]).val_sizes == (4, 5)  # default: the same
+    for bad in ("3,1", "4,4", "3,6"):  # 6: above the cpu model's max_nodes=5
+        with pytest.raises(UsageError, match="val_group_sizes"):
+            parse_train_config(base + ["--val-group-sizes", bad])
+    with pytest.raises(UsageError, match="val_group_sizes.*Graph-CoVis only"):
+        parse_train_config(["train", "covispose", "--data", "d", "--out", "o", "--val-group-sizes", "3"])
+    seen = []
+
+    class Recording(loop_mod.GroupDataset):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            seen.append((kw["mode"], self.group_sizes))
+
+    monkeypatch.setattr(loop_mod, "GroupDataset", Recording)
+    run = tmp_path / "run"
+    train(tiny_config("graphcovis", epochs=1, group_sizes=[3], val_group_sizes=[2, 3]), tiny_root, run,
+          progress=False)
+    assert sorted(seen) == [("eval", (2, 3)), ("train", (3,))]
+    # the metrics recorded for best.pt are those of the validation sizes, and an export recomputes them
+    row = list(csv.DictReader((run / "metrics.csv").open()))[-1]
+    val, used = evaluate_checkpoint(run / "best.pt", tiny_root)
+    assert used.val_sizes == (2, 3)
+    assert val["rot_err_mean_deg"] == pytest.approx(float(row["val_rot_err_mean_deg"]), abs=1e-4)
