@@ -220,6 +220,19 @@ def test_bf16_autocast_supported_reads_the_device():
         assert loop_mod.bf16_autocast_supported(torch.device("cpu")) is False
 
 
+def _record_group_sizes(monkeypatch) -> list[tuple[str, tuple[int, ...]]]:
+    """A list that fills with ``(mode, group_sizes)`` of every GroupDataset the training loop makes."""
+    seen: list[tuple[str, tuple[int, ...]]] = []
+
+    class Recording(loop_mod.GroupDataset):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            seen.append((kw["mode"], self.group_sizes))
+
+    monkeypatch.setattr(loop_mod, "GroupDataset", Recording)
+    return seen
+
+
 def test_group_sizes_flag_reaches_the_config_and_the_drawn_groups(tiny_root, tiny_config, tmp_path, monkeypatch):
     from graph_covis_pyg.cli import UsageError, parse_train_config
 
@@ -234,14 +247,7 @@ def test_group_sizes_flag_reaches_the_config_and_the_drawn_groups(tiny_root, tin
     with pytest.raises(SystemExit):  # argparse: not integers
         parse_train_config(base + ["--group-sizes", "three"])
     # the sizes trained and validated on are the ones asked for
-    seen = []
-
-    class Recording(loop_mod.GroupDataset):
-        def __init__(self, *a, **kw):
-            super().__init__(*a, **kw)
-            seen.append((kw["mode"], self.group_sizes))
-
-    monkeypatch.setattr(loop_mod, "GroupDataset", Recording)
+    seen = _record_group_sizes(monkeypatch)
     train(tiny_config("graphcovis", epochs=1, group_sizes=[3, 2]), tiny_root, tmp_path / "run", progress=False)
     assert sorted(seen) == [("eval", (2, 3)), ("train", (2, 3))]
 
@@ -259,14 +265,7 @@ def test_val_group_sizes_choose_the_validation_groups_and_best_pt(tiny_root, tin
             parse_train_config(base + ["--val-group-sizes", bad])
     with pytest.raises(UsageError, match="val_group_sizes.*Graph-CoVis only"):
         parse_train_config(["train", "covispose", "--data", "d", "--out", "o", "--val-group-sizes", "3"])
-    seen = []
-
-    class Recording(loop_mod.GroupDataset):
-        def __init__(self, *a, **kw):
-            super().__init__(*a, **kw)
-            seen.append((kw["mode"], self.group_sizes))
-
-    monkeypatch.setattr(loop_mod, "GroupDataset", Recording)
+    seen = _record_group_sizes(monkeypatch)
     run = tmp_path / "run"
     train(tiny_config("graphcovis", epochs=1, group_sizes=[3], val_group_sizes=[2, 3]), tiny_root, run,
           progress=False)
