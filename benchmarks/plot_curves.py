@@ -59,7 +59,7 @@ def _groups(cfg: dict) -> str:
         return ""
     if cfg.get("kind") == "covispose":
         return "pairs"
-    sizes = sorted(cfg.get("val_group_sizes") or cfg.get("group_sizes") or [3, 4, 5])  # [3, 4, 5]: the default
+    sizes = sorted(cfg.get("val_group_sizes") or cfg.get("group_sizes") or [3, 4, 5])  # [3, 4, 5]: the default, before configs recorded it
     if sizes == list(range(sizes[0], sizes[-1] + 1)) and len(sizes) > 2:
         return f"groups of {sizes[0]}-{sizes[-1]}"
     return "groups of " + ", ".join(map(str, sizes))

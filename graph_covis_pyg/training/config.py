@@ -76,10 +76,7 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name}: must be >= 1, got {getattr(self, name)}")
         if self.lr <= 0:
             raise ValueError(f"TrainConfig.lr: must be > 0, got {self.lr}")
-        for name in ("group_sizes", "val_group_sizes"):
-            sizes = getattr(self, name)
-            if sizes is None and name == "val_group_sizes":
-                continue
+        for name, sizes in self._size_fields():
             if not sizes or any(int(n) < 2 for n in sizes) or len(set(sizes)) != len(sizes):
                 raise ValueError(f"TrainConfig.{name}: expected distinct sizes >= 2, got {sizes}")
         if self.val_group_sizes is not None and self.kind == "covispose":
@@ -103,6 +100,11 @@ class TrainConfig:
         """Group sizes this stage trains on (pairs for CoVisPose)."""
         return (2,) if self.kind == "covispose" else tuple(self.group_sizes)
 
+    def _size_fields(self) -> list[tuple[str, list[int]]]:
+        """``(field name, sizes)`` of the group-size fields in use (``val_group_sizes`` when set)."""
+        val = [("val_group_sizes", self.val_group_sizes)] if self.val_group_sizes is not None else []
+        return [("group_sizes", self.group_sizes), *val]
+
     @property
     def val_sizes(self) -> tuple[int, ...]:
         """Group sizes this stage validates on: ``val_group_sizes``, else :attr:`sizes`."""
@@ -112,8 +114,8 @@ class TrainConfig:
         """The preset's model config with :attr:`model_overrides` applied."""
         cls = CoVisPoseConfig if self.kind == "covispose" else GraphCoVisConfig
         cfg = cls.from_dict(merge_nested(cls.preset(self.preset).to_dict(), self.model_overrides))
-        for name, sizes in (("group_sizes", self.group_sizes), ("val_group_sizes", self.val_group_sizes)):
-            if self.kind == "graphcovis" and sizes and max(sizes) > cfg.max_nodes:
+        for name, sizes in self._size_fields():
+            if self.kind == "graphcovis" and max(sizes) > cfg.max_nodes:
                 raise ValueError(f"TrainConfig.{name}: {sizes} has groups larger than the model's "
                                  f"max_nodes={cfg.max_nodes} (its node-identity embedding); use sizes up to "
                                  f"{cfg.max_nodes} or a model with --set max_nodes=N")
