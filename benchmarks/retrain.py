@@ -60,7 +60,41 @@ class Stage:
         return ["train", self.kind, "--data", str(data), "--out", str(runs / self.run_name), *flags, *extra]
 
 
-def stage_data(stage: Stage, train_data: tuple[int, int, int] = TRAIN_DATA) -> tuple[int, ...]:
+@dataclass(frozen=True)
+class Soup:
+    """``graph-covis soup`` of earlier stages' ``best.pt`` (run names ``of``) into ``runs/<name>/best.pt``.
+
+    The soup carries its last ingredient's training config and data (:mod:`graph_covis_pyg.training.soup`),
+    so it is validated and exported on that stage's data (``homes_factor``).
+    """
+
+    kind: str
+    of: tuple[str, ...]
+    name: str
+    homes_factor: int = 1
+
+    @property
+    def run_name(self) -> str:
+        """The soup's run folder name under the runs folder."""
+        return self.name
+
+    def sources(self, runs: Path) -> list[Path]:
+        """The ingredients' ``best.pt`` files."""
+        return [runs / name / "best.pt" for name in self.of]
+
+    def argv(self, data: Path, runs: Path) -> list[str]:
+        """``graph-covis`` arguments of this soup (without the program name)."""
+        return ["soup", *map(str, self.sources(runs)), "--out", str(runs / self.run_name), "--data", str(data)]
+
+
+def trained_stage(recipe: Sequence[Stage | Soup], stage: Stage | Soup) -> Stage:
+    """The training stage whose config ``stage``'s checkpoint records: itself, or a soup's last ingredient."""
+    while isinstance(stage, Soup):
+        stage = next(s for s in recipe if s.run_name == stage.of[-1])
+    return stage
+
+
+def stage_data(stage: Stage | Soup, train_data: tuple[int, int, int] = TRAIN_DATA) -> tuple[int, ...]:
     """``(seed, homes, width)`` of the data ``stage`` trains on, plus ``partition_homes`` when it
     has more homes than ``train_data`` (the extra homes are all training homes)."""
     seed, homes, width = train_data
@@ -75,7 +109,7 @@ def data_folder(data_dir: Path, data: tuple[int, ...], train_data: tuple[int, in
     return data_dir if tuple(data) == tuple(train_data) else data_dir.with_name(f"{data_dir.name}-h{data[1]}-p{data[3]}")
 
 
-def shipped_stages(recipe: Sequence[Stage]) -> dict[str, Stage]:
+def shipped_stages(recipe: Sequence[Stage | Soup]) -> dict[str, Stage | Soup]:
     """``{kind: stage}``: the last stage of each kind, whose ``best.pt`` is exported as ``<kind>_cpu.pt``."""
     return {stage.kind: stage for stage in recipe}
 
@@ -89,7 +123,7 @@ def low_rate_schedule(prev: str, name: str, *flags: str, epochs: int = 24) -> St
 
 #: The shipped ``cpu`` checkpoints' recipe. The ``--set`` flags repeat today's ``cpu`` preset
 #: values because the CoVisPose run was started with them (its recorded config holds them).
-RECIPE: tuple[Stage, ...] = (
+RECIPE: tuple[Stage | Soup, ...] = (
     Stage("covispose", ("--epochs", "90", "--batch-size", "16",
                         "--set", "feature.image_height=64", "--set", "feature.num_columns=32",
                         "--set", "loss.beta_t=0.2", "--set", "loss.beta_match=1"), homes_factor=2),
@@ -160,7 +194,7 @@ def retrain(
     runs_dir: str | os.PathLike,
     checkpoint_dir: str | os.PathLike,
     *,
-    recipe: Sequence[Stage] = RECIPE,
+    recipe: Sequence[Stage | Soup] = RECIPE,
     train_data: tuple[int, int, int] = TRAIN_DATA,
     extra: Sequence[str] = (),
     log: Callable[[str], None] = print,
@@ -185,7 +219,6 @@ def retrain(
         RuntimeError: naming the stage whose command failed.
     """
     from graph_covis_pyg.cli import main as graph_covis
-    from graph_covis_pyg.cli import parse_train_config
 
     data_dir, runs, out = Path(data_dir), Path(runs_dir), Path(checkpoint_dir)
     runs.mkdir(parents=True, exist_ok=True)
@@ -197,15 +230,10 @@ def retrain(
         data = data_folder(data_dir, stage_train_data, train_data)
         _ensure_data(data, stage_train_data, log)
         run = runs / stage.run_name
-        argv = stage.argv(data, runs, extra)
-        if finished(run, parse_train_config(argv).epochs):
-            log(f"{stage.kind}: {run} is finished, kept")
+        if isinstance(stage, Soup):
+            _make_soup(stage, data, runs, log)
         else:
-            resume = (run / "last.pt").is_file()
-            log(f"{stage.kind}: {'resuming' if resume else 'training'} in {run}")
-            rc = graph_covis(argv + (["--resume"] if resume else []))
-            if rc != 0:
-                raise RuntimeError(f"retrain: `graph-covis {' '.join(argv)}` exited with {rc}")
+            _train_stage(stage, data, runs, extra, log)
         if shipped[stage.kind] is not stage:
             continue  # a later stage of this kind starts from it and is the one shipped
         target = out / f"{stage.kind}_cpu.pt"
@@ -215,3 +243,35 @@ def retrain(
             raise RuntimeError(f"retrain: exporting {run / 'best.pt'} exited with {rc}")
         exported[stage.kind] = target
     return exported
+
+
+def _train_stage(stage: Stage, data: Path, runs: Path, extra: Sequence[str], log: Callable[[str], None]) -> None:
+    """Train ``stage`` unless its run is finished; an interrupted run resumes."""
+    from graph_covis_pyg.cli import main as graph_covis
+    from graph_covis_pyg.cli import parse_train_config
+
+    run, argv = runs / stage.run_name, stage.argv(data, runs, extra)
+    if finished(run, parse_train_config(argv).epochs):
+        log(f"{stage.kind}: {run} is finished, kept")
+        return
+    resume = (run / "last.pt").is_file()
+    log(f"{stage.kind}: {'resuming' if resume else 'training'} in {run}")
+    rc = graph_covis(argv + (["--resume"] if resume else []))
+    if rc != 0:
+        raise RuntimeError(f"retrain: `graph-covis {' '.join(argv)}` exited with {rc}")
+
+
+def _make_soup(stage: Soup, data: Path, runs: Path, log: Callable[[str], None]) -> None:
+    """Average ``stage``'s ingredients unless its ``best.pt`` is already their soup."""
+    from graph_covis_pyg.cli import main as graph_covis
+    from graph_covis_pyg.training.soup import SOUP_FILE, soup_finished
+
+    run = runs / stage.run_name
+    if soup_finished(run, stage.sources(runs)):
+        log(f"{stage.kind}: {run} is the soup of {', '.join(stage.of)} as they are, kept")
+        return
+    (run / SOUP_FILE).unlink(missing_ok=True)  # made of other weights (an ingredient was retrained)
+    log(f"{stage.kind}: averaging {', '.join(stage.of)} into {run}")
+    rc = graph_covis(stage.argv(data, runs))
+    if rc != 0:
+        raise RuntimeError(f"retrain: `graph-covis {' '.join(stage.argv(data, runs))}` exited with {rc}")

@@ -4,6 +4,7 @@
     graph-covis train graphcovis --data DIR --out RUN --init-from RUN_COVISPOSE/best.pt [...]
     graph-covis export RUN/best.pt --out benchmarks/checkpoints/covispose_cpu.pt --data DIR
     graph-covis evaluate CKPT --data DIR [--val-groups N] [--seed S] [--json out.json]
+    graph-covis soup RUN_A/best.pt RUN_B/best.pt [...] --out RUN --data DIR
     graph-covis predict a.jpg b.jpg c.jpg [--checkpoint CKPT] [--method graphcovis|greedy|pgo]
                         [--json out.json] [--plot out.png] [--camera-height M] [--device cpu|cuda]
                         [--knn K]
@@ -122,13 +123,17 @@ def parse_train_config(argv: list[str]):
     return train_config_from_args(parser.parse_args(argv))
 
 
+def _require_data_root(data: str) -> None:
+    if not (Path(data) / "zind_partition.json").is_file():
+        raise UsageError(f"{data}: not a data root (no zind_partition.json); "
+                         "make one with `python -m datasets.synthetic --out DIR --homes N`")
+
+
 def _run_train(args) -> int:
     from .training import train
 
     cfg = train_config_from_args(args)
-    if not (Path(args.data) / "zind_partition.json").is_file():
-        raise UsageError(f"{args.data}: not a data root (no zind_partition.json); "
-                         "make one with `python -m datasets.synthetic --out DIR --homes N`")
+    _require_data_root(args.data)
     best = train(cfg, args.data, args.out, resume=args.resume, progress=not args.no_progress,
                  max_steps_per_epoch=args.max_steps_per_epoch)
     print(best)
@@ -230,6 +235,27 @@ def _run_evaluate(args) -> int:
     return 0
 
 
+def _soup_parser(sub) -> None:
+    p = sub.add_parser("soup", help="average the weights of two or more checkpoints of one model (a model soup) "
+                                    "into RUN/best.pt, to export or train further")
+    p.add_argument("checkpoints", nargs="+", help="RUN/best.pt files of one kind and model config; the last one's "
+                                                  "training config (and so its validation groups) is the soup's")
+    p.add_argument("--out", required=True, help="the soup's run folder (best.pt, run_info.jsonl)")
+    p.add_argument("--data", required=True, help="data root whose val split the soup and each checkpoint are evaluated on")
+
+
+def _run_soup(args) -> int:
+    from .training.soup import make_soup
+
+    _require_data_root(args.data)
+    try:
+        make_soup(args.checkpoints, args.out, data_root=args.data)
+    except ValueError as exc:  # CheckpointError too
+        raise UsageError(str(exc)) from exc
+    print(Path(args.out) / "best.pt")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     # torch_geometric imports trigger torch's own deprecation notice; users cannot act on it.
     warnings.filterwarnings("ignore", message=r".*torch\.jit\.script.*", category=FutureWarning)
@@ -239,6 +265,7 @@ def main(argv: list[str] | None = None) -> int:
     _export_parser(sub)
     _revalidate_parser(sub)
     _evaluate_parser(sub)
+    _soup_parser(sub)
     try:
         from .predict_cli import add_predict_parser
     except ImportError:  # predict is optional while it is being built
@@ -255,6 +282,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run_evaluate(args)
         if args.command == "revalidate":
             return _run_revalidate(args)
+        if args.command == "soup":
+            return _run_soup(args)
         return args.func(args)
     except UsageError as exc:
         print(f"graph-covis {args.command}: error: {exc}", file=sys.stderr)

@@ -16,6 +16,7 @@ from benchmarks import zind  # noqa: E402
 from graph_covis_pyg.cli import parse_train_config  # noqa: E402
 from graph_covis_pyg.training import TrainConfig  # noqa: E402
 from graph_covis_pyg.training.checkpoint import file_sha256  # noqa: E402
+from graph_covis_pyg.training.soup import soup_finished  # noqa: E402
 
 SHIPPED = REPO / "benchmarks" / "checkpoints"
 #: fields that name this machine's folders, not the recipe
@@ -28,7 +29,9 @@ def test_recipe_is_the_shipped_training_config(stage):
     if not meta_path.is_file():
         pytest.skip(f"{meta_path} is not shipped yet")
     meta = json.loads(meta_path.read_text())
-    cfg = parse_train_config(stage.argv(Path("/data"), Path("/runs"))).to_dict()
+    if isinstance(stage, rt.Soup):  # averaged weights: the config and metadata of its ingredients
+        assert len(meta["soup"]["ingredients"]) == len(stage.of)
+    cfg = parse_train_config(rt.trained_stage(rt.RECIPE, stage).argv(Path("/data"), Path("/runs"))).to_dict()
     shipped = TrainConfig.from_dict(meta["train_config"]).to_dict()  # fields added since default
     for k in LOCAL_FIELDS:
         cfg.pop(k), shipped.pop(k)
@@ -44,8 +47,14 @@ def test_recipe_chains_the_stages():
     assert set(rt.shipped_stages(rt.RECIPE)) == {"covispose", "graphcovis"}
     names = [s.run_name for s in rt.RECIPE]
     assert len(set(names)) == len(names), "every stage needs its own run folder"
-    for prev, stage in zip(rt.RECIPE, rt.RECIPE[1:]):  # each stage starts from the one before
-        cfg = parse_train_config(stage.argv(Path("/data"), Path("/runs")))
+    for i, (prev, stage) in enumerate(zip(rt.RECIPE, rt.RECIPE[1:])):
+        if isinstance(stage, rt.Soup):  # averages earlier stages of its kind, the last of them just before it
+            assert stage.of[-1] == prev.run_name and len(set(stage.of)) == len(stage.of) >= 2
+            assert all(s.kind == stage.kind for s in rt.RECIPE[:i + 1] if s.run_name in stage.of)
+            assert set(stage.of) <= {s.run_name for s in rt.RECIPE[:i + 1]}
+            assert rt.stage_data(stage) == rt.stage_data(prev)
+            continue
+        cfg = parse_train_config(stage.argv(Path("/data"), Path("/runs")))  # each stage starts from the one before
         assert cfg.init_from == str(Path("/runs") / prev.run_name / "best.pt")
 
 
@@ -70,14 +79,21 @@ def test_smoke_retrain_trains_exports_and_evaluates_its_own_checkpoints(tmp_path
         pt, meta = d / "checkpoints" / f"{kind}_cpu.pt", d / "checkpoints" / f"{kind}_cpu.json"
         assert json.loads(meta.read_text())["sha256"] == file_sha256(pt)
         assert results["config"]["checkpoints"][kind]["sha256"] == file_sha256(pt)
-    assert all(rt.finished(d / "runs" / stage.run_name, 1) for stage in rt.RECIPE)
+    runs = d / "runs"
+    assert all(soup_finished(runs / s.run_name, s.sources(runs)) if isinstance(s, rt.Soup)
+               else rt.finished(runs / s.run_name, 1) for s in rt.RECIPE)
     gmeta = json.loads((d / "checkpoints" / "graphcovis_cpu.json").read_text())
-    assert gmeta["train_config"]["init_from"] == str(d / "runs" / rt.RECIPE[-2].run_name / "best.pt")
+    trained = rt.trained_stage(rt.RECIPE, rt.RECIPE[-1])
+    before_trained = rt.RECIPE[[s.run_name for s in rt.RECIPE].index(trained.run_name) - 1]
+    assert gmeta["train_config"]["init_from"] == str(runs / before_trained.run_name / "best.pt")
     assert gmeta["train_config"]["init_lr_scale"] == 0.1
+    if isinstance(rt.RECIPE[-1], rt.Soup):
+        assert [i["source"] for i in gmeta["soup"]["ingredients"]] == [
+            str(p.resolve()) for p in rt.RECIPE[-1].sources(runs)]
 
     # a rerun keeps finished stages; a stage asked for more epochs than its last.pt has is not finished
-    assert not rt.finished(d / "runs" / rt.RECIPE[-1].run_name, 2)
-    lasts = [d / "runs" / stage.run_name / "last.pt" for stage in rt.RECIPE]
+    assert not rt.finished(runs / trained.run_name, 2)
+    lasts = [runs / s.run_name / ("best.pt" if isinstance(s, rt.Soup) else "last.pt") for s in rt.RECIPE]
     before = [p.stat().st_mtime_ns for p in lasts]
     assert zind.main(args) == 0
     assert before == [p.stat().st_mtime_ns for p in lasts]
@@ -130,6 +146,33 @@ def test_a_stage_with_more_homes_trains_and_exports_on_its_own_data(tmp_path):
     assert (syn["homes"], syn["partition_homes"]) == (20, 10)
     cp = json.loads(out["covispose"].with_suffix(".json").read_text())["data"]["synthetic"]
     assert cp["homes"] == 10 and "partition_homes" not in cp
+
+
+def test_a_soup_stage_averages_its_ingredients_and_is_remade_when_one_changes(tmp_path):
+    extra = zind.smoke_train_flags(tmp_path) + ["--no-progress"]
+    recipe = (rt.Stage("covispose"), rt.Stage("covispose", ("--seed", "1"), name="cp1"),
+              rt.Soup("covispose", ("covispose", "cp1"), name="cp-soup"))
+    base = (3, 10, 64)
+    logs: list[str] = []
+    out = rt.retrain(tmp_path / "data", tmp_path / "runs", tmp_path / "ck", recipe=recipe, train_data=base,
+                     extra=extra, log=logs.append)
+    runs = tmp_path / "runs"
+    meta = json.loads(out["covispose"].with_suffix(".json").read_text())
+    assert [i["sha256"] for i in meta["soup"]["ingredients"]] == [file_sha256(p) for p in recipe[2].sources(runs)]
+    assert meta["train_config"]["seed"] == 1  # the last ingredient's config
+    assert any("averaging covispose, cp1" in line for line in logs)
+    soup = runs / "cp-soup" / "best.pt"
+    made = soup.stat().st_mtime_ns
+    rt.retrain(tmp_path / "data", runs, tmp_path / "ck", recipe=recipe, train_data=base, extra=extra,
+               log=logs.append)
+    assert soup.stat().st_mtime_ns == made  # kept: still the soup of these two
+    # an ingredient retrained: the soup is made again from the new weights
+    import shutil
+
+    shutil.rmtree(runs / "cp1")
+    rt.retrain(tmp_path / "data", runs, tmp_path / "ck", recipe=recipe, train_data=base,
+               extra=[*extra, "--epochs", "2"], log=logs.append)
+    assert soup_finished(runs / "cp-soup", recipe[2].sources(runs)) and soup.stat().st_mtime_ns != made
 
 
 def test_low_rate_schedule_starts_from_the_previous_run_for_the_epochs_asked():
