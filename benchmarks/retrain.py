@@ -149,6 +149,11 @@ RECIPE: tuple[Stage | Soup, ...] = (
     # and 12 epochs of 1,536 groups of 4 and 5 only (shipped: started from br20c's float16 export)
     low_rate_schedule("graphcovis-br20c", "graphcovis-g45", "--set", "loss.beta_nt=0.1", "--set", "loss.beta_r=2.0",
                       "--group-sizes", "4,5", "--epoch-size", "1536", epochs=12),
+    # and 24 more such epochs (no better than g45 alone: benchmarks/checkpoints/README.md)
+    low_rate_schedule("graphcovis-g45", "graphcovis-g45b", "--set", "loss.beta_nt=0.1", "--set", "loss.beta_r=2.0",
+                      "--group-sizes", "4,5", "--epoch-size", "1536"),
+    # shipped: the mean of those two stages' weights
+    Soup("graphcovis", ("graphcovis-g45", "graphcovis-g45b"), name="graphcovis-soup", homes_factor=2),
 )
 
 
