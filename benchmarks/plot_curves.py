@@ -14,6 +14,9 @@ the earlier stages that its checkpoint records (``lineage``, see
 the whole chain after the run folders are gone:
 
     python -m benchmarks.plot_curves benchmarks/checkpoints/graphcovis_cpu.json --lineage --out stages.png
+
+A soup (``graph-covis soup``) is drawn as its last ingredient's curve, with the soup's own
+validation as a star at its end (:func:`read_soup`).
 """
 from __future__ import annotations
 
@@ -84,6 +87,30 @@ def _source(run: Path) -> str:
     return str((run.with_suffix(".pt") if run.suffix == ".json" else run / "best.pt").resolve())
 
 
+def read_soup(run: Path) -> tuple[list[str], dict[str, float]] | None:
+    """For a soup (``graph-covis soup``; a run folder or its export's ``.json``): its ingredients'
+    names and its own validation metrics, keyed as ``metrics.csv``'s (``val_...``); else ``None``.
+
+    A soup's history is its last ingredient's training, so the curve drawn for it is that run's and
+    the soup's own validation is a marker at its end."""
+    try:
+        if run.suffix == ".json":
+            meta = json.loads(run.read_text())
+            soup, val = meta.get("soup"), meta.get("val_metrics")
+        else:
+            if not (run / "best.pt").is_file():
+                return None
+            from graph_covis_pyg.training import load_checkpoint
+
+            ckpt = load_checkpoint(run / "best.pt")
+            soup, val = ckpt.get("soup"), ckpt.get("val")
+    except (OSError, ValueError):
+        return None
+    if not soup or not val:
+        return None
+    return [i["name"] for i in soup["ingredients"]], {f"val_{k}": float(v) for k, v in val.items()}
+
+
 def read_lineage(run: Path) -> tuple[list[tuple[str, list[dict[str, float]], str, str]], str]:
     """The stages before ``run`` that its checkpoint records, oldest first, as ``(name, rows,
     source checkpoint, what it validates on)``, and where the record stops short (the oldest stage's ``init_from``: a file that was gone when
@@ -113,6 +140,7 @@ def plot_runs(runs: list[Path], out: Path, chain: bool = False, lineage: bool = 
     ``lineage``, each run's recorded earlier stages first (:func:`read_lineage`), chained. The
     legend names what each Graph-CoVis stage validates on (:func:`_groups`)."""
     curves: list[tuple[str, list[dict[str, float]], str, str]] = []
+    soups: dict[str, tuple[list[str], dict[str, float]]] = {}
     for run in runs:
         if lineage:
             stages, start = read_lineage(run)
@@ -122,9 +150,15 @@ def plot_runs(runs: list[Path], out: Path, chain: bool = False, lineage: bool = 
             curves += [c for c in stages if c[2] not in {k[2] for k in curves}]
         if _source(run) not in {k[2] for k in curves}:
             curves.append((_name(run), read_metrics(run), _source(run), _groups(_train_config(run))))
+            soup = read_soup(run)
+            if soup is not None:
+                soups[_source(run)] = soup
     fig, axes = new_figure(ncols=len(PANELS), size=4.5)
     offset = 0.0
-    for name, rows, _, groups in curves:
+    for name, rows, source, groups in curves:
+        soup = soups.get(source)
+        if soup is not None:
+            name = f"{soup[0][-1]}, ★: its soup with {' + '.join(soup[0][:-1])}"  # the curve is the last's
         name = f"{name}, {groups}" if groups else name
         x = [offset + r["cpu_hours"] for r in rows]
         if chain or lineage:
@@ -134,6 +168,11 @@ def plot_runs(runs: list[Path], out: Path, chain: bool = False, lineage: bool = 
             if median_key:
                 ax.plot(x, [r[median_key] for r in rows], linestyle="--", color=line.get_color(),
                         label=f"{name} (median)")
+            if soup is not None:  # the soup's own validation, at the end of its last ingredient's curve
+                for key in (mean_key, median_key):
+                    if key and key in soup[1]:
+                        ax.scatter([x[-1]], [soup[1][key]], marker="*", s=120, color=line.get_color(),
+                                   edgecolors="black", linewidths=0.5, zorder=3)
             ax.set_xlabel("CPU-hours" + (" (stages chained)" if chain or lineage else ""))
             ax.set_ylabel(label)
             ax.grid(True, alpha=0.3)

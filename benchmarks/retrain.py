@@ -2,20 +2,22 @@
 
 The recipe below is the one place that says how ``benchmarks/checkpoints/*_cpu.pt`` were made:
 the training data (``python -m datasets.synthetic``), then ``graph-covis train covispose``,
-then ``graph-covis train graphcovis --init-from`` the first stage's ``best.pt``, then ten more
+then ``graph-covis train graphcovis --init-from`` the first stage's ``best.pt``, then eleven more
 Graph-CoVis schedules at a low learning rate (:func:`low_rate_schedule`), each ``--init-from`` the
-previous stage's ``best.pt`` (the last nine with the node loss's translation halves at a tenth,
-the last seven with the relative node loss raised as well, the last on groups of 4 and 5 only), then ``graph-covis export`` of the last ``best.pt`` of
-each kind with its metadata. Every stage trains on twice the homes of :data:`TRAIN_DATA` with its
+previous stage's ``best.pt`` (the last ten with the node loss's translation halves at a tenth,
+the last eight with the relative node loss raised as well, the last two on groups of 4 and 5
+only), then ``graph-covis soup`` of the last two (:class:`Soup`: the mean of their weights), then
+``graph-covis export`` of the last ``best.pt`` of each kind with its metadata. Every stage trains on twice the homes of :data:`TRAIN_DATA` with its
 val and test homes (``Stage.homes_factor``). ``tests/benchmarks/test_retrain.py``
 checks that the recipe's training configs equal the ones recorded in the shipped metadata.
 
 Every stage resumes: a run folder whose ``last.pt`` has all the stage's epochs is kept, one
 with an earlier ``last.pt`` continues with ``--resume``, so an interrupted ``--retrain`` picks up where it
-stopped. On the 2-core development machine the first ten stages took 2.6, 4.2, 3.3, 3.0, 2.6,
-2.7, 1.2, 2.6, 1.2 and 3.0 CPU-hours (26.3 in all, 14.2 wall-hours at 2 threads, bf16 on AMX) and
-the eleventh and twelfth 5.6 and 1.5 (3.1 and 0.8 wall-hours, float32 on an AVX2-only CPU),
-33.3 CPU-hours in all;
+stopped; a soup is made again when an ingredient's ``best.pt`` changed. On the 2-core development
+machine the first ten stages took 2.6, 4.2, 3.3, 3.0, 2.6, 2.7, 1.2, 2.6, 1.2 and 3.0 CPU-hours
+(26.3 in all, 14.2 wall-hours at 2 threads, bf16 on AMX) and the eleventh to thirteenth 5.6, 1.5
+and 4.0 (3.1, 0.8 and 2.1 wall-hours, float32 on an AVX2-only CPU), 37.3 CPU-hours in all (the
+soup: 20 seconds);
 the same seeds give the same data and draws, but a different thread count or CPU gives
 slightly different floating-point results, so retrained metrics match the shipped ones
 closely, not bit for bit.

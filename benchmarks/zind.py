@@ -601,7 +601,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder (default: benchmarks/results)")
     p.add_argument("--retrain", action="store_true",
                    help="first reproduce the shipped cpu checkpoints from scratch (benchmarks/retrain.py: "
-                        f"training data, the {len(rt.RECIPE)} `graph-covis train` stages, export; about 32 CPU-hours on 2 cores, resumable) "
+                        f"training data, the {sum(isinstance(s, rt.Stage) for s in rt.RECIPE)} `graph-covis train` stages, a `graph-covis soup`, "
+                        "export; about 37 CPU-hours on 2 cores, resumable) "
                         "and evaluate those; with --smoke, tiny models in about a minute")
     p.add_argument("--retrain-dir", type=Path, default=DEFAULT_RETRAIN_DIR,
                    help="--retrain: training data, run folders and the exported checkpoints/ (default: benchmarks/retrain)")

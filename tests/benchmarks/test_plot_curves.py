@@ -150,3 +150,34 @@ def test_the_legend_says_what_each_stage_validates_on(tmp_path, monkeypatch):
     # a stage validated on other sizes than it trained on is labelled by its validation groups
     assert plot_curves._groups({"kind": "graphcovis", "group_sizes": [4, 5], "val_group_sizes": [3, 4, 5]}) \
         == "groups of 3-5"
+
+
+def test_a_soup_is_its_last_ingredients_curve_with_the_soups_own_val_as_a_star(tmp_path, monkeypatch):
+    import json
+
+    import matplotlib.axes
+
+    meta = tmp_path / "graphcovis_cpu.json"
+    soup = {"ingredients": [{"name": "g45"}, {"name": "g45b"}]}
+    val = {"rot_err_mean_deg": 1.25, "rot_err_median_deg": 0.75, "pos_err_mean_m": 0.5, "pos_err_median_m": 0.25,
+           "corr_deg": 7.0}
+    meta.write_text(json.dumps({"kind": "graphcovis", "history": [_row(1, 0.1), _row(2, 0.2)], "soup": soup,
+                                "val_metrics": val}))
+    names, soup_val = plot_curves.read_soup(meta)
+    assert names == ["g45", "g45b"] and soup_val["val_rot_err_mean_deg"] == 1.25
+    stars, labels = [], []
+    real_scatter, real_plot = matplotlib.axes.Axes.scatter, matplotlib.axes.Axes.plot
+    monkeypatch.setattr(matplotlib.axes.Axes, "scatter",
+                        lambda self, x, y, **kw: stars.append((list(x), list(y))) or real_scatter(self, x, y, **kw))
+    monkeypatch.setattr(matplotlib.axes.Axes, "plot",
+                        lambda self, x, y, **kw: labels.append(kw.get("label")) or real_plot(self, x, y, **kw))
+    plot_curves.plot_runs([meta], tmp_path / "c.png")
+    assert sorted(y for _, (y,) in stars) == [0.25, 0.5, 0.75, 1.25, 7.0]  # every panel's soup values
+    assert all(x == [0.2] for x, _ in stars)  # at the end of the last ingredient's curve
+    assert any("g45b" in label and "soup with g45" in label for label in labels if label)
+    # not a soup: no star
+    meta.write_text(json.dumps({"kind": "graphcovis", "history": [_row(1, 0.1)], "val_metrics": val}))
+    assert plot_curves.read_soup(meta) is None
+    stars.clear()
+    plot_curves.plot_runs([meta], tmp_path / "d.png")
+    assert stars == []
