@@ -9,8 +9,9 @@ run's (it cannot be resumed: it has no optimiser state).
 
 The soup keeps the **last** ingredient's training config, data record, per-epoch history and
 lineage (so its export reads as that stage's, and its validation groups are that stage's), and
-adds ``soup``: every ingredient's file, sha256, stage name, epochs, steps, CPU-hours and its
-validation metrics on the same groups as the soup's, plus the command, commit and wall time.
+adds ``soup``: every ingredient's file, sha256, stage name, epochs, steps, CPU-hours, the command
+lines and commits of its run (``run_info.jsonl``) and its validation metrics on the same groups
+as the soup's, plus the soup's own command, commit and wall time.
 """
 from __future__ import annotations
 
@@ -134,7 +135,8 @@ def make_soup(
         history = c.get("history") or []
         ingredients.append({"source": str(p.resolve()), "sha256": file_sha256(p), "name": stage_name(p),
                             "epoch": c.get("epoch"), "step": c.get("step"),
-                            "cpu_hours": history[-1].get("cpu_hours") if history else None, "val": val_of(c["model"])})
+                            "cpu_hours": history[-1].get("cpu_hours") if history else None,
+                            "runs": _run_info(p), "val": val_of(c["model"])})
     val = val_of(weights)
     record = {"ingredients": ingredients, "argv": sys.argv, "commit": _git_commit(),
               "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "wall_s": time.time() - t0,
@@ -149,6 +151,17 @@ def make_soup(
                             [i["source"] for i in ingredients], "data_root": str(Path(data_root).resolve())}) + "\n")
     log(_comparison(ingredients, val))
     return record
+
+
+def _run_info(path: Path) -> list[dict[str, Any]]:
+    """Every (re)start of the run that wrote ``path`` (its folder's ``run_info.jsonl``: command line,
+    commit, time, threads), or, for an exported file, the ``runs`` its ``.json`` records."""
+    info = path.parent / "run_info.jsonl"
+    if path.name in ("best.pt", "last.pt") and info.is_file():
+        return [json.loads(line) for line in info.read_text().splitlines() if line.strip()]
+    from .checkpoint import metadata_beside
+
+    return (metadata_beside(path) or {}).get("runs", [])
 
 
 def _without_loss(model_config: dict[str, Any]) -> dict[str, Any]:

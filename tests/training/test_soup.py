@@ -52,6 +52,7 @@ def test_soup_is_the_mean_of_the_weights_with_the_last_ones_config_and_its_own_v
     rec = soup["soup"]
     assert [i["sha256"] for i in rec["ingredients"]] == [file_sha256(a), file_sha256(b)]
     assert [i["name"] for i in rec["ingredients"]] == ["run0", "run1"]
+    assert all(i["runs"] and i["runs"][0]["argv"] and "commit" in i["runs"][0] for i in rec["ingredients"])
     # the recorded val metrics are the soup's and the ingredients' own, on the last one's val groups
     for path, val in ((soup_path, soup["val"]), (a, rec["ingredients"][0]["val"]), (b, rec["ingredients"][1]["val"])):
         again, _ = evaluate_checkpoint(path, tiny_root, seed=cb["train_config"]["seed"])
@@ -67,6 +68,10 @@ def test_soup_is_the_mean_of_the_weights_with_the_last_ones_config_and_its_own_v
     assert meta["soup"]["ingredients"][0]["sha256"] == file_sha256(a)
     assert meta["runs"][0]["soup_of"] and meta["val_metrics_source_fp32"] == soup["val"]
     assert load_checkpoint(tmp_path / "ship" / "covispose_cpu.pt")["soup"] == rec
+    # an exported ingredient's runs come from its .json
+    from graph_covis_pyg.training.soup import _run_info
+
+    assert _run_info(tmp_path / "ship" / "covispose_cpu.pt") == meta["runs"] != []
 
 
 def test_soup_refuses_what_cannot_be_averaged(two_runs, tiny_root, tmp_path, capsys):
