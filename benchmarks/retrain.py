@@ -7,9 +7,10 @@ Graph-CoVis schedules at a low learning rate (:func:`low_rate_schedule`), each `
 previous stage's ``best.pt`` (the last ten with the node loss's translation halves at a tenth,
 the last eight with the relative node loss raised as well, the last two on groups of 4 and 5
 only), then ``graph-covis soup`` of the last two (:class:`Soup`: the mean of their weights), then
-``graph-covis export`` of the last ``best.pt`` of each kind with its metadata. Every stage trains on twice the homes of :data:`TRAIN_DATA` with its
-val and test homes (``Stage.homes_factor``). ``tests/benchmarks/test_retrain.py``
-checks that the recipe's training configs equal the ones recorded in the shipped metadata.
+``graph-covis export`` of the last ``best.pt`` of each kind with its metadata. Every stage trains
+on twice the homes of :data:`TRAIN_DATA` with its val and test homes (``Stage.homes_factor``).
+``tests/benchmarks/test_retrain.py`` checks that the recipe's training configs equal the ones
+recorded in the shipped metadata.
 
 Every stage resumes: a run folder whose ``last.pt`` has all the stage's epochs is kept, one
 with an earlier ``last.pt`` continues with ``--resume``, so an interrupted ``--retrain`` picks up where it
@@ -279,6 +280,7 @@ def _make_soup(stage: Soup, data: Path, runs: Path, log: Callable[[str], None]) 
         return
     (run / SOUP_FILE).unlink(missing_ok=True)  # made of other weights (an ingredient was retrained)
     log(f"{stage.kind}: averaging {', '.join(stage.of)} into {run}")
-    rc = graph_covis(stage.argv(data, runs))
+    argv = stage.argv(data, runs)
+    rc = graph_covis(argv)
     if rc != 0:
-        raise RuntimeError(f"retrain: `graph-covis {' '.join(stage.argv(data, runs))}` exited with {rc}")
+        raise RuntimeError(f"retrain: `graph-covis {' '.join(argv)}` exited with {rc}")

@@ -68,8 +68,9 @@ def export_checkpoint(
     payload = {"kind": ckpt["kind"], "model_config": ckpt["model_config"], "train_config": ckpt["train_config"],
                "model": weights, "val": val, "epoch": ckpt["epoch"], "step": ckpt["step"], "data": data,
                "history": history, "lineage": lineage}
-    if ckpt.get("soup") is not None:  # `graph-covis soup`: the weights are a mean of these checkpoints'
-        payload["soup"] = ckpt["soup"]
+    soup = ckpt.get("soup")  # `graph-covis soup`: the weights are the mean of these checkpoints'
+    if soup is not None:
+        payload["soup"] = soup
     save_checkpoint(dst, payload)
 
     run = src.parent
@@ -97,8 +98,8 @@ def export_checkpoint(
         "history": history,
         "lineage": lineage,  # earlier stages, oldest first (training_lineage): plot_curves --lineage
     }
-    if ckpt.get("soup") is not None:
-        meta["soup"] = ckpt["soup"]  # the averaged checkpoints (graph-covis soup), each with its val metrics
+    if soup is not None:
+        meta["soup"] = soup  # each averaged checkpoint with its runs and val metrics
     _write_metadata(dst.with_suffix(".json"), meta)
     return meta
 

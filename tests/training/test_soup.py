@@ -68,6 +68,17 @@ def test_soup_is_the_mean_of_the_weights_with_the_last_ones_config_and_its_own_v
     assert meta["soup"]["ingredients"][0]["sha256"] == file_sha256(a)
     assert meta["runs"][0]["soup_of"] and meta["val_metrics_source_fp32"] == soup["val"]
     assert load_checkpoint(tmp_path / "ship" / "covispose_cpu.pt")["soup"] == rec
+    # a Graph-CoVis starts from it as from a run's best.pt (the pairwise parts copied)
+    from graph_covis_pyg.training import TrainConfig, training_lineage
+
+    g = TrainConfig(kind="graphcovis", preset="cpu", epochs=1, epoch_size=4, batch_size=2, warmup_steps=1,
+                    val_groups_per_size=2, bf16=False, channels_last=False, model_overrides=TINY_MODEL,
+                    init_from=str(soup_path))
+    gbest = train(g, tiny_root, tmp_path / "gcv", progress=False, max_steps_per_epoch=1)
+    assert load_checkpoint(gbest)["train_config"]["init_from"] == str(soup_path)
+    chain = training_lineage(gbest)
+    assert [st["name"] for st in chain] == ["soup", "gcv"]  # the soup stands for its last ingredient (its history)
+    assert chain[0]["history"] == cb["history"]
     # an exported ingredient's runs come from its .json
     from graph_covis_pyg.training.soup import _run_info
 
