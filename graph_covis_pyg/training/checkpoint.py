@@ -109,6 +109,23 @@ def _dict_diff(a: dict, b: dict, prefix: str = "") -> str:
     return "; ".join(out)
 
 
+RUN_INFO_FILE = "run_info.jsonl"
+
+
+def append_run_info(run: str | os.PathLike, record: dict[str, Any]) -> None:
+    """Add one (re)start's record (command line, commit, time, ...) to ``run/run_info.jsonl``."""
+    with open(Path(run) / RUN_INFO_FILE, "a") as f:
+        f.write(json.dumps(record) + "\n")
+
+
+def read_run_info(run: str | os.PathLike) -> list[dict[str, Any]]:
+    """Every record of ``run/run_info.jsonl``, oldest first (``[]`` when there is none)."""
+    path = Path(run) / RUN_INFO_FILE
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
 def file_sha256(path: str | os.PathLike) -> str:
     """Hex sha256 of a file's bytes."""
     h = hashlib.sha256()

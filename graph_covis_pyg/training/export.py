@@ -17,7 +17,7 @@ from typing import Any
 import torch
 
 from ..synthetic import data_record
-from .checkpoint import file_sha256, load_checkpoint, save_checkpoint, training_lineage
+from .checkpoint import file_sha256, load_checkpoint, read_run_info, save_checkpoint, training_lineage
 from .config import TrainConfig
 from .evaluate import evaluate
 from .loop import _git_commit, build_model, evaluate_checkpoint, validation_dataset
@@ -73,10 +73,7 @@ def export_checkpoint(
         payload["soup"] = soup
     save_checkpoint(dst, payload)
 
-    run = src.parent
-    runs = []
-    if (run / "run_info.jsonl").is_file():
-        runs = [json.loads(line) for line in (run / "run_info.jsonl").read_text().splitlines() if line.strip()]
+    runs = read_run_info(src.parent)
     meta = {
         "file": dst.name,
         "sha256": file_sha256(dst),

@@ -48,7 +48,7 @@ from ..models.covispose import CoVisPose
 from ..models.config import GraphCoVisConfig
 from ..models.graphcovis import GraphCoVis
 from ..synthetic import data_record
-from .checkpoint import CheckpointError, load_checkpoint, save_checkpoint, training_lineage
+from .checkpoint import CheckpointError, append_run_info, load_checkpoint, save_checkpoint, training_lineage
 from .config import TrainConfig
 from .evaluate import BatchModel, evaluate
 
@@ -386,11 +386,10 @@ def train(
         out.mkdir(parents=True, exist_ok=True)
         (out / "train_config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
         # Every (re)start of the run: what ran, from which commit, when, on what.
-        with open(out / "run_info.jsonl", "a") as f:
-            f.write(json.dumps({"argv": sys.argv, "commit": _git_commit(), "start_epoch": start_epoch,
-                                "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "world_size": world,
-                                "threads": torch.get_num_threads(), "device": str(device), "bf16": use_bf16,
-                                "data_root": str(Path(data_root).resolve())}) + "\n")
+        append_run_info(out, {"argv": sys.argv, "commit": _git_commit(), "start_epoch": start_epoch,
+                              "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "world_size": world,
+                              "threads": torch.get_num_threads(), "device": str(device), "bf16": use_bf16,
+                              "data_root": str(Path(data_root).resolve())})
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(str(out / "tb"), purge_step=start_epoch)

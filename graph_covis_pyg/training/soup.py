@@ -15,7 +15,6 @@ as the soup's, plus the soup's own command, commit and wall time.
 """
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -25,12 +24,12 @@ from typing import Any, Callable, Sequence
 import torch
 
 from .checkpoint import (
-    CheckpointError, _dict_diff, file_sha256, load_checkpoint, normalized_model_config, save_checkpoint, stage_name,
-    training_lineage,
+    CheckpointError, append_run_info, file_sha256, load_checkpoint, metadata_beside, normalized_model_config,
+    read_run_info, save_checkpoint, stage_name, training_lineage,
 )
 from .config import TrainConfig
 from .evaluate import evaluate
-from .loop import _git_commit, build_model, validation_dataset
+from .loop import _differing_keys, _git_commit, build_model, validation_dataset
 
 #: the file a soup's run folder holds (the name ``graph-covis export`` and ``--init-from`` expect of a run)
 SOUP_FILE = "best.pt"
@@ -112,13 +111,13 @@ def make_soup(
     t0 = time.time()
     ckpts = [load_checkpoint(p) for p in paths]
     kind = ckpts[0]["kind"]
-    ref = _without_loss(normalized_model_config(ckpts[0]))
+    ref = normalized_model_config(ckpts[0])
     for p, c in zip(paths[1:], ckpts[1:]):
         if c["kind"] != kind:
             raise CheckpointError(f"{p}: a {c['kind']!r} checkpoint, {paths[0]} is {kind!r}")
-        other = _without_loss(normalized_model_config(c))
-        if other != ref:
-            raise CheckpointError(f"{p}: another model config than {paths[0]} ({_dict_diff(other, ref)})")
+        differ = [k for k in _differing_keys(normalized_model_config(c), ref) if not k.startswith("loss.")]
+        if differ:
+            raise CheckpointError(f"{p}: another model config than {paths[0]} (differs in {', '.join(differ)})")
     weights = average_state_dicts([c["model"] for c in ckpts], [str(p) for p in paths])
 
     last, last_path = ckpts[-1], paths[-1]
@@ -146,9 +145,8 @@ def make_soup(
                "data": last.get("data"), "history": last.get("history", []),
                "lineage": training_lineage(last_path, ckpt=last)[:-1], "soup": record}
     save_checkpoint(dst, payload)
-    with open(out / "run_info.jsonl", "a") as f:
-        f.write(json.dumps({"argv": sys.argv, "commit": record["commit"], "time": record["time"], "soup_of":
-                            [i["source"] for i in ingredients], "data_root": str(Path(data_root).resolve())}) + "\n")
+    append_run_info(out, {"argv": sys.argv, "commit": record["commit"], "time": record["time"],
+                          "soup_of": [i["source"] for i in ingredients], "data_root": str(Path(data_root).resolve())})
     log(_comparison(ingredients, val))
     return record
 
@@ -156,16 +154,9 @@ def make_soup(
 def _run_info(path: Path) -> list[dict[str, Any]]:
     """Every (re)start of the run that wrote ``path`` (its folder's ``run_info.jsonl``: command line,
     commit, time, threads), or, for an exported file, the ``runs`` its ``.json`` records."""
-    info = path.parent / "run_info.jsonl"
-    if path.name in ("best.pt", "last.pt") and info.is_file():
-        return [json.loads(line) for line in info.read_text().splitlines() if line.strip()]
-    from .checkpoint import metadata_beside
-
+    if path.name in ("best.pt", "last.pt"):
+        return read_run_info(path.parent)
     return (metadata_beside(path) or {}).get("runs", [])
-
-
-def _without_loss(model_config: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in model_config.items() if k != "loss"}
 
 
 def _comparison(ingredients: list[dict[str, Any]], val: dict[str, float]) -> str:
