@@ -51,6 +51,9 @@ def _train_parser(sub) -> None:
                         "differ from --group-sizes")
     p.add_argument("--workers", type=int, dest="num_workers")
     p.add_argument("--seed", type=int)
+    p.add_argument("--val-seed", type=int,
+                   help="draw the validation groups with this seed instead of --seed, so that runs "
+                        "with different seeds validate on the same groups")
     p.add_argument("--image-cache", help="folder for decoded images shared across runs")
     p.add_argument("--no-bf16", dest="bf16", action="store_false", default=None)
     p.add_argument("--no-channels-last", dest="channels_last", action="store_false", default=None)
@@ -99,7 +102,7 @@ def train_config_from_args(args: argparse.Namespace):
     base["kind"] = args.kind
     base["preset"] = args.preset
     for name in ("epochs", "epoch_size", "batch_size", "lr", "warmup_steps", "val_groups_per_size",
-                 "num_workers", "seed", "image_cache", "bf16", "channels_last", "init_lr_scale", "group_sizes",
+                 "num_workers", "seed", "val_seed", "image_cache", "bf16", "channels_last", "init_lr_scale", "group_sizes",
                  "val_group_sizes"):
         v = getattr(args, name)
         if v is not None:
@@ -217,7 +220,7 @@ def _evaluate_parser(sub) -> None:
                    help="groups (pairs for CoVisPose) per size (default: the checkpoint's training config, "
                         "64 for the cpu preset; more groups, less noise)")
     p.add_argument("--seed", type=int, default=None,
-                   help="seed of the drawn groups (default: the training config's, i.e. training's own val groups)")
+                   help="seed of the drawn groups (default: the training config's val_seed, else its seed, i.e. training's own val groups)")
     p.add_argument("--json", default=None, help="also write the metrics to this file")
 
 
@@ -228,7 +231,7 @@ def _run_evaluate(args) -> int:
         raise UsageError(f"--val-groups must be >= 1, got {args.val_groups}")
     val, cfg = evaluate_checkpoint(args.checkpoint, args.data, val_groups_per_size=args.val_groups, seed=args.seed)
     record = {"checkpoint": str(args.checkpoint), "data": str(args.data), "kind": cfg.kind,
-              "val_groups_per_size": cfg.val_groups_per_size, "seed": cfg.seed, "val_metrics": val}
+              "val_groups_per_size": cfg.val_groups_per_size, "seed": cfg.val_draw_seed, "val_metrics": val}
     if args.json:
         Path(args.json).write_text(json.dumps(record, indent=1))
     print(json.dumps(record, indent=1))

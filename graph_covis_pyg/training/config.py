@@ -32,7 +32,10 @@ class TrainConfig:
             elsewhere (with a warning; each (re)start's ``run_info.jsonl`` line says which).
         channels_last: channels-last memory format for the ResNet trunk.
         num_workers: data-loading worker processes.
-        seed: seeds the model initialisation, the training draws and the validation groups.
+        seed: seeds the model initialisation, the training draws and (unless ``val_seed`` is set)
+            the validation groups.
+        val_seed: draws the validation groups when set (``None``: ``seed``), so that runs with
+            different seeds still pick their best epoch on the same groups and compare.
         init_from: Graph-CoVis only: checkpoint to start from. CoVisPose: ψ, EFMs, segment
             embeddings and the dense head (``GraphCoVis.from_covispose``); Graph-CoVis: every
             weight, to train a trained model further (``training.loop.init_graphcovis``).
@@ -63,6 +66,7 @@ class TrainConfig:
     channels_last: bool = True
     num_workers: int = 0
     seed: int = 0
+    val_seed: int | None = None
     init_from: str = ""
     init_lr_scale: float = 1.0
     image_cache: str = ""
@@ -109,6 +113,11 @@ class TrainConfig:
     def val_sizes(self) -> tuple[int, ...]:
         """Group sizes this stage validates on: ``val_group_sizes``, else :attr:`sizes`."""
         return self.sizes if self.val_group_sizes is None else tuple(self.val_group_sizes)
+
+    @property
+    def val_draw_seed(self) -> int:
+        """The seed that draws the validation groups: ``val_seed``, else ``seed``."""
+        return self.seed if self.val_seed is None else self.val_seed
 
     def model_config(self) -> CoVisPoseConfig | GraphCoVisConfig:
         """The preset's model config with :attr:`model_overrides` applied."""

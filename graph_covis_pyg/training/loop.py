@@ -127,7 +127,7 @@ def validation_dataset(cfg: TrainConfig, data_root: str | os.PathLike, cache: Im
     return GroupDataset(
         load_split_spaces(data_root, "val", min_panos=min(cfg.val_sizes)), feat.num_columns, cache,
         group_sizes=cfg.val_sizes, mode="eval", groups_per_size=cfg.val_groups_per_size,
-        min_pair_score=cfg.min_pair_score if cfg.kind == "covispose" else None, seed=cfg.seed,
+        min_pair_score=cfg.min_pair_score if cfg.kind == "covispose" else None, seed=cfg.val_draw_seed,
     )
 
 
@@ -137,9 +137,10 @@ def evaluate_checkpoint(
 ) -> tuple[dict[str, float], TrainConfig]:
     """Validation metrics of the checkpoint at ``path`` (a run's or a shipped file) on ``data_root``'s
     val split, with the groups of its training config, or ``val_groups_per_size`` groups per size
-    drawn with ``seed`` where given. Returns the metrics (:func:`evaluate`) and the config used."""
+    drawn with ``seed`` where given (it replaces the config's ``val_seed``). Returns the metrics
+    (:func:`evaluate`) and the config used."""
     cfg = TrainConfig.from_dict(load_checkpoint(path)["train_config"])
-    changes = {k: v for k, v in (("val_groups_per_size", val_groups_per_size), ("seed", seed)) if v is not None}
+    changes = {k: v for k, v in (("val_groups_per_size", val_groups_per_size), ("val_seed", seed)) if v is not None}
     cfg = dataclasses.replace(cfg, **changes)
     return evaluate(load_model(path), validation_dataset(cfg, data_root), batch_size=cfg.batch_size), cfg
 

@@ -275,3 +275,26 @@ def test_val_group_sizes_choose_the_validation_groups_and_best_pt(tiny_root, tin
     val, used = evaluate_checkpoint(run / "best.pt", tiny_root)
     assert used.val_sizes == (2, 3)
     assert val["rot_err_mean_deg"] == pytest.approx(float(row["val_rot_err_mean_deg"]), abs=1e-4)
+
+
+def test_val_seed_fixes_the_validation_groups_across_training_seeds(tiny_root, tiny_config, tmp_path):
+    from graph_covis_pyg.cli import parse_train_config
+    from graph_covis_pyg.training import evaluate_checkpoint
+    from graph_covis_pyg.training.loop import validation_dataset
+
+    base = ["train", "graphcovis", "--data", "d", "--out", "o"]
+    assert parse_train_config(base + ["--seed", "2", "--val-seed", "7"]).val_draw_seed == 7
+    assert parse_train_config(base + ["--seed", "2"]).val_draw_seed == 2  # default: the training seed
+    groups = lambda **kw: validation_dataset(tiny_config("graphcovis", **kw), tiny_root).groups  # noqa: E731
+    assert groups(seed=1, val_seed=5) == groups(seed=2, val_seed=5)  # another training seed, the same groups
+    assert groups(seed=1) != groups(seed=2)  # without it, each seed validates on its own draw
+    assert groups(seed=5) == groups(seed=1, val_seed=5)
+    # a run validates on (and evaluate_checkpoint reproduces) the val_seed draw
+    run = tmp_path / "run"
+    train(tiny_config("graphcovis", epochs=1, seed=1, val_seed=5), tiny_root, run, progress=False)
+    row = list(csv.DictReader((run / "metrics.csv").open()))[-1]
+    val, used = evaluate_checkpoint(run / "best.pt", tiny_root)
+    assert used.val_draw_seed == 5
+    assert val["rot_err_mean_deg"] == pytest.approx(float(row["val_rot_err_mean_deg"]), abs=1e-4)
+    other, _ = evaluate_checkpoint(run / "best.pt", tiny_root, seed=1)  # evaluate --seed replaces it
+    assert other["rot_err_mean_deg"] != pytest.approx(val["rot_err_mean_deg"], abs=1e-4)
