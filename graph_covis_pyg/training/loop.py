@@ -88,22 +88,32 @@ def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig, *, ckp
     (:meth:`GraphCoVis.from_covispose`; the node and pose modules start fresh). A Graph-CoVis
     checkpoint gives every weight, to train further (a new schedule on a trained model); its
     model config must equal ``model_cfg`` but for the loss weights (``loss.*``), which a new
-    schedule may change: the model returned carries ``model_cfg``. ``ckpt``: as in :func:`load_model`.
+    schedule may change, and ``max_nodes``, to train on larger groups (e.g. ``--group-sizes 4,5,6
+    --set max_nodes=6`` from the shipped weights): node-identity rows the source has are copied,
+    and each new row starts as the mean of the source's non-origin rows (training draws a random
+    node order, so ranks ``1..N-1`` all mean "not the origin"). The model returned carries
+    ``model_cfg``. ``ckpt``: as in :func:`load_model`.
 
     Raises:
         ValueError: a Graph-CoVis checkpoint whose model config differs from ``model_cfg`` outside
-            ``loss`` (the message names the fields).
+            ``loss`` and ``max_nodes`` (the message names the fields).
     """
     src = load_model(path, ckpt=ckpt)
     if isinstance(src, GraphCoVis):
-        differ = [k for k in _differing_keys(src.cfg.to_dict(), model_cfg.to_dict()) if not k.startswith("loss.")]
+        differ = [k for k in _differing_keys(src.cfg.to_dict(), model_cfg.to_dict())
+                  if not k.startswith("loss.") and k != "max_nodes"]
         if differ:
             raise ValueError(
                 f"{path}: init_from: this Graph-CoVis checkpoint's model_config differs from the "
                 f"training config's in {', '.join(differ)}; train with the same preset and "
-                f"model_overrides (only loss.* may change)")
+                f"model_overrides (only loss.* and max_nodes may change)")
         model = GraphCoVis(model_cfg)
-        model.load_state_dict(src.state_dict())
+        state = src.state_dict()
+        rows = state["node_embedding.weight"]  # [src max_nodes, d_model]
+        n = model_cfg.max_nodes
+        state["node_embedding.weight"] = torch.cat(
+            [rows[:n], rows[1:].mean(0, keepdim=True).expand(max(0, n - len(rows)), -1)])
+        model.load_state_dict(state)
         return model.train()
     return GraphCoVis.from_covispose(src, model_cfg)  # load_model gives only the two kinds
 

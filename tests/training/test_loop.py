@@ -141,6 +141,24 @@ def test_init_from_a_graphcovis_checkpoint_continues_its_weights(tiny_root, tiny
     assert start2.cfg.loss.beta_nt == 0.1 and first.cfg.loss.beta_nt == 1.0
     for (n, a), (_, b) in zip(start2.state_dict().items(), first.state_dict().items()):
         assert torch.equal(a, b), n
+    # and max_nodes, to train on larger groups: the trained identity rows kept, new ones start as
+    # the mean of the non-origin rows; a run on groups of 6 then trains from there
+    rows = first.state_dict()["node_embedding.weight"]  # [5, d]
+    bigger = tiny_config("graphcovis", init_from=str(g1), epochs=1, group_sizes=[5, 6],
+                         model_overrides=dict(cfg.model_overrides, max_nodes=6))
+    start3 = loop_mod.init_graphcovis(g1, bigger.model_config())
+    grown = start3.state_dict()["node_embedding.weight"]
+    assert grown.shape == (6, rows.shape[1]) and torch.equal(grown[:5], rows)
+    assert torch.allclose(grown[5], rows[1:].mean(0)) and not torch.allclose(grown[5], rows[0])
+    for n, a in start3.state_dict().items():
+        if n != "node_embedding.weight":
+            assert torch.equal(a, first.state_dict()[n]), n
+    g6 = train(bigger, tiny_root, tmp_path / "g6", progress=False)
+    assert load_model(g6, kind="graphcovis").cfg.max_nodes == 6
+    smaller = tiny_config("graphcovis", init_from=str(g1), group_sizes=[2, 3],
+                          model_overrides=dict(cfg.model_overrides, max_nodes=3))
+    assert torch.equal(loop_mod.init_graphcovis(g1, smaller.model_config()).state_dict()["node_embedding.weight"],
+                       rows[:3])
 
 
 def test_training_attention_uses_the_math_kernel_on_cpu_with_the_same_gradients():
