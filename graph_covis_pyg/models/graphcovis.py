@@ -181,6 +181,27 @@ class GraphCoVis(nn.Module):
                           "they stay randomly initialised")
         return model
 
+    def make_identity_layers(self, start: int) -> None:
+        """Make message-passing layers ``start..L-1`` exact identities, in place: each returns its
+        node and edge features unchanged, yet every weight still receives gradient (so a trained
+        model can grow deeper and start from its own function).
+
+        Pre-norm layers are ``x + branch(LN(x))``: with the output projections of the EFM's
+        self-attention and feed-forward zeroed the EFM is the identity; with those of the MCM's
+        self-attention, cross-attention and feed-forward zeroed every message ``m_{j->i}`` is
+        ``x_i``, and so is their mean.
+
+        Raises:
+            ValueError: a post-norm model (``norm_first=False``) with layers to change: a
+                normalised residual sum cannot be made the identity this way.
+        """
+        if start < len(self.convs) and not self.cfg.norm_first:
+            raise ValueError("make_identity_layers: needs a norm_first model (post-norm layers "
+                             "normalise the residual sum, so they cannot start as identities)")
+        for conv in self.convs[start:]:
+            _zero_residual_branches(conv.efm)
+            _zero_residual_branches(conv.mcm)
+
     def covispose_parameter_names(self) -> list[str]:
         """Names of the parameters that :meth:`from_covispose` copies (ψ, segment embeddings,
         dense head and every EFM), e.g. to train them at another learning rate."""
@@ -189,10 +210,13 @@ class GraphCoVis(nn.Module):
                 if n.startswith(copied) or (n.startswith("convs.") and ".efm." in n)]
 
 
-def _zero_residual_branches(layer: nn.TransformerEncoderLayer) -> None:
-    # A pre-norm layer is x + SA(LN(x)) + FF(LN(.)): zero outputs of both branches make it the
-    # identity while every weight still receives gradient.
+def _zero_residual_branches(layer: nn.TransformerEncoderLayer | nn.TransformerDecoderLayer) -> None:
+    # A pre-norm layer is x + SA(LN(x)) (+ CA(LN(.), memory)) + FF(LN(.)): zero outputs of every
+    # branch make it the identity while every weight still receives gradient.
+    branches = [layer.self_attn.out_proj, layer.linear2]
+    if isinstance(layer, nn.TransformerDecoderLayer):
+        branches.append(layer.multihead_attn.out_proj)
     with torch.no_grad():
-        for lin in (layer.self_attn.out_proj, layer.linear2):
+        for lin in branches:
             lin.weight.zero_()
             lin.bias.zero_()

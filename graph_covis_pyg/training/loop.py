@@ -91,28 +91,35 @@ def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig, *, ckp
     schedule may change, and ``max_nodes``, to train on larger groups (e.g. ``--group-sizes 4,5,6
     --set max_nodes=6`` from the shipped weights): node-identity rows the source has are copied,
     and each new row starts as the mean of the source's non-origin rows (training draws a random
-    node order, so ranks ``1..N-1`` all mean "not the origin"). The model returned carries
-    ``model_cfg``. ``ckpt``: as in :func:`load_model`.
+    node order, so ranks ``1..N-1`` all mean "not the origin"). ``num_layers`` may grow too (e.g.
+    ``--set num_layers=6``, the paper's depth, from the 3-layer shipped weights): the trained
+    layers are copied and the appended ones start as exact identities (:meth:`GraphCoVis.make_identity_layers`), so
+    the model starts as the source's function with more capacity to train. The model returned
+    carries ``model_cfg``. ``ckpt``: as in :func:`load_model`.
 
     Raises:
         ValueError: a Graph-CoVis checkpoint whose model config differs from ``model_cfg`` outside
-            ``loss`` and ``max_nodes`` (the message names the fields).
+            ``loss``, ``max_nodes`` and a larger ``num_layers`` (the message names the fields).
     """
     src = load_model(path, ckpt=ckpt)
     if isinstance(src, GraphCoVis):
         differ = [k for k in _differing_keys(src.cfg.to_dict(), model_cfg.to_dict())
-                  if not k.startswith("loss.") and k != "max_nodes"]
+                  if not k.startswith("loss.") and k != "max_nodes"
+                  and not (k == "num_layers" and model_cfg.num_layers > src.cfg.num_layers)]
         if differ:
             raise ValueError(
                 f"{path}: init_from: this Graph-CoVis checkpoint's model_config differs from the "
                 f"training config's in {', '.join(differ)}; train with the same preset and "
-                f"model_overrides (only loss.* and max_nodes may change)")
+                f"model_overrides (only loss.*, max_nodes and a larger num_layers may change)")
         model = GraphCoVis(model_cfg)
         state = src.state_dict()
         rows = state["node_embedding.weight"]  # [src max_nodes, d_model]
         n = model_cfg.max_nodes
         state["node_embedding.weight"] = torch.cat(
             [rows[:n], rows[1:].mean(0, keepdim=True).expand(max(0, n - len(rows)), -1)])
+        model.make_identity_layers(src.cfg.num_layers)
+        state.update({k: v for k, v in model.state_dict().items()
+                      if k.startswith("convs.") and int(k.split(".")[1]) >= src.cfg.num_layers})
         model.load_state_dict(state)
         return model.train()
     return GraphCoVis.from_covispose(src, model_cfg)  # load_model gives only the two kinds
