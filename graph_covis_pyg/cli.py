@@ -34,8 +34,9 @@ def _train_parser(sub) -> None:
     p.add_argument("--init-from", default="",
                    help="Graph-CoVis: checkpoint to start from: CoVisPose (the pairwise parts) "
                         "or Graph-CoVis (every weight, to train it further; same model config, "
-                        "but --set loss.* may change the loss weights and --set max_nodes=N the largest "
-                        "group size)")
+                        "but --set loss.* may change the loss weights, --set max_nodes=N the largest "
+                        "group size and --set num_layers=N add message-passing layers, which start "
+                        "as identities)")
     p.add_argument("--init-lr-scale", type=float,
                    help="Graph-CoVis: learning-rate multiplier for the pairwise parts (those a CoVisPose "
                         "checkpoint gives) when --init-from is set")

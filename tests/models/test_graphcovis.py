@@ -128,6 +128,42 @@ def test_from_covispose_with_more_layers_uses_identity_efms():
     torch.testing.assert_close(out["covis_logit"][1], ref["covis_logit"][0], atol=1e-5, rtol=1e-5)  # edge 1 = (1 -> 0)
 
 
+def test_make_identity_layers_keeps_every_output_and_the_new_weights_still_learn():
+    torch.manual_seed(3)
+    src = GraphCoVis(tiny_config(num_layers=2)).eval()
+    deep = GraphCoVis(tiny_config(num_layers=4)).eval()
+    state = deep.state_dict()
+    state.update(src.state_dict())  # layers 0, 1 and every non-layer weight from src
+    deep.load_state_dict(state)
+    batch = Batch.from_data_list([make_group(3, 21), make_group(4, 22)])
+    with torch.no_grad():
+        before = deep(batch)["pose"]
+        deep.make_identity_layers(2)
+        ref, out = src(batch), deep(batch)
+    assert not torch.allclose(before, ref["pose"])  # random layers 2, 3 did change the output
+    for k in ("pose", "boundary", "corr", "covis_logit", "tokens"):
+        torch.testing.assert_close(out[k], ref[k], rtol=0, atol=1e-6)
+    for l in (0, 1):  # layers before `start` are untouched
+        assert torch.equal(deep.convs[l].mcm.linear2.weight, src.convs[l].mcm.linear2.weight)
+    # each grown layer alone is the identity on node and edge features
+    x, e = torch.randn(3, W, D), torch.randn(6, 2 * W, D)
+    ei = torch.tensor([[0, 1, 0, 2, 1, 2], [1, 0, 2, 0, 2, 1]])
+    with torch.no_grad():
+        x2, e2 = deep.convs[3](x, ei, e)
+    torch.testing.assert_close(x2, x, rtol=0, atol=1e-6)
+    torch.testing.assert_close(e2, e, rtol=0, atol=1e-6)
+    # the zeroed projections receive gradient from the pose and dense terms, so training moves
+    # them off zero (the EFMs' through the dense head on e^L)
+    deep.train()
+    out = deep(batch)
+    (out["pose"].square().sum() + out["covis_logit"].square().sum()).backward()
+    for lin in (deep.convs[3].mcm.linear2, deep.convs[3].mcm.multihead_attn.out_proj, deep.convs[2].efm.linear2):
+        assert lin.weight.grad is not None and float(lin.weight.grad.abs().max()) > 0
+    with pytest.raises(ValueError, match="norm_first"):
+        GraphCoVis(tiny_config(num_layers=2, norm_first=False)).make_identity_layers(1)
+    GraphCoVis(tiny_config(num_layers=2, norm_first=False)).make_identity_layers(2)  # nothing to change
+
+
 def test_from_covispose_with_fewer_layers_warns():
     cp = _covispose(num_layers=2)
     with pytest.warns(UserWarning, match="not used"):

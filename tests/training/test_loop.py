@@ -132,8 +132,8 @@ def test_init_from_a_graphcovis_checkpoint_continues_its_weights(tiny_root, tiny
     p1, p2 = dict(first.named_parameters()), dict(second.named_parameters())
     moved = max(float((p2[n] - p1[n]).detach().abs().max()) for n in pose_w)
     assert 0 < moved < 0.05 * max(float(p1[n].detach().abs().max()) for n in pose_w)
-    other = tiny_config("graphcovis", init_from=str(g1), model_overrides=dict(cfg.model_overrides, num_layers=2))
-    with pytest.raises(ValueError, match="model_config differs .* in num_layers;"):
+    other = tiny_config("graphcovis", init_from=str(g1), model_overrides=dict(cfg.model_overrides, pose_hidden=16))
+    with pytest.raises(ValueError, match="model_config differs .* in pose_hidden;"):
         loop_mod.init_graphcovis(g1, other.model_config())
     # a new schedule may change the loss weights: same weights, the new loss config
     reweighted = tiny_config("graphcovis", init_from=str(g1), model_overrides=dict(cfg.model_overrides, loss={"beta_nt": 0.1}))
@@ -155,6 +155,31 @@ def test_init_from_a_graphcovis_checkpoint_continues_its_weights(tiny_root, tiny
             assert torch.equal(a, first.state_dict()[n]), n
     g6 = train(bigger, tiny_root, tmp_path / "g6", progress=False)
     assert load_model(g6, kind="graphcovis").cfg.max_nodes == 6
+    # and a larger num_layers: the trained layer copied, the appended one an exact identity, so
+    # the grown model starts as the source's function; a run then trains the new layer
+    deeper = tiny_config("graphcovis", init_from=str(g1), epochs=1,
+                         model_overrides=dict(cfg.model_overrides, num_layers=2))
+    start4 = loop_mod.init_graphcovis(g1, deeper.model_config())
+    assert len(start4.convs) == 2
+    for n, a in first.state_dict().items():
+        assert torch.equal(start4.state_dict()[n], a), n
+    assert not start4.convs[1].mcm.linear2.weight.any() and start4.convs[1].mcm.linear1.weight.any()
+    from torch_geometric.data import Batch
+
+    from graph_covis_pyg.testing import random_group
+
+    f = first.cfg.feature
+    batch = Batch.from_data_list([random_group(3, 1, image_height=f.image_height, width=f.num_columns),
+                                  random_group(4, 2, image_height=f.image_height, width=f.num_columns)])
+    with torch.no_grad():
+        ref, out = first.eval()(batch), start4.eval()(batch)
+    for k in ("pose", "boundary", "covis_logit"):
+        torch.testing.assert_close(out[k], ref[k], rtol=0, atol=1e-6)
+    g_deep = train(deeper, tiny_root, tmp_path / "g_deep", progress=False)
+    trained = load_model(g_deep, kind="graphcovis")
+    assert trained.cfg.num_layers == 2 and trained.convs[1].mcm.linear2.weight.any()
+    with pytest.raises(ValueError, match="in num_layers;"):  # fewer layers would drop trained ones
+        loop_mod.init_graphcovis(g_deep, cfg.model_config())
     smaller = tiny_config("graphcovis", init_from=str(g1), group_sizes=[2, 3],
                           model_overrides=dict(cfg.model_overrides, max_nodes=3))
     assert torch.equal(loop_mod.init_graphcovis(g1, smaller.model_config()).state_dict()["node_embedding.weight"],
