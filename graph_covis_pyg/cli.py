@@ -40,6 +40,10 @@ def _train_parser(sub) -> None:
     p.add_argument("--init-lr-scale", type=float,
                    help="Graph-CoVis: learning-rate multiplier for the pairwise parts (those a CoVisPose "
                         "checkpoint gives) when --init-from is set")
+    p.add_argument("--grown-lr-scale", type=float,
+                   help="Graph-CoVis: learning-rate multiplier for the layers that --init-from a "
+                        "Graph-CoVis checkpoint with --set num_layers=N appends (they start as "
+                        "identities; e.g. 6 with --lr 5e-5 trains them at 3e-4)")
     p.add_argument("--epochs", type=int)
     p.add_argument("--epoch-size", type=int)
     p.add_argument("--batch-size", type=int)
@@ -104,7 +108,8 @@ def train_config_from_args(args: argparse.Namespace):
     base["kind"] = args.kind
     base["preset"] = args.preset
     for name in ("epochs", "epoch_size", "batch_size", "lr", "warmup_steps", "val_groups_per_size",
-                 "num_workers", "seed", "val_seed", "image_cache", "bf16", "channels_last", "init_lr_scale", "group_sizes",
+                 "num_workers", "seed", "val_seed", "image_cache", "bf16", "channels_last", "init_lr_scale", "grown_lr_scale",
+                 "group_sizes",
                  "val_group_sizes"):
         v = getattr(args, name)
         if v is not None:

@@ -43,6 +43,10 @@ class TrainConfig:
             (``GraphCoVis.covispose_parameter_names``) when ``init_from`` is set
             (1 trains them like the fresh node and pose modules; below 1 keeps the pairwise
             features from being shaken while the fresh modules are still random).
+        grown_lr_scale: learning-rate multiplier for the message-passing layers that
+            ``init_from`` appends when a Graph-CoVis checkpoint is grown to a larger
+            ``num_layers`` (they start as identities, at zero output, and at the trained layers'
+            rate they stay near it: e.g. 6 trains them at the preset's 3e-4 beside ``lr=5e-5``).
         image_cache: folder for decoded images shared across runs (empty: memory only).
         model_overrides: changes to the preset's model config, as a nested dict.
     """
@@ -69,6 +73,7 @@ class TrainConfig:
     val_seed: int | None = None
     init_from: str = ""
     init_lr_scale: float = 1.0
+    grown_lr_scale: float = 1.0
     image_cache: str = ""
     model_overrides: dict[str, Any] = field(default_factory=dict)
 
@@ -87,6 +92,8 @@ class TrainConfig:
             raise ValueError("TrainConfig.val_group_sizes: Graph-CoVis only (CoVisPose validates on pairs)")
         if not 0 < self.init_lr_scale <= 1:
             raise ValueError(f"TrainConfig.init_lr_scale: must be in (0, 1], got {self.init_lr_scale}")
+        if self.grown_lr_scale <= 0:
+            raise ValueError(f"TrainConfig.grown_lr_scale: must be > 0, got {self.grown_lr_scale}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -48,7 +48,8 @@ from ..models.covispose import CoVisPose
 from ..models.config import GraphCoVisConfig
 from ..models.graphcovis import GraphCoVis
 from ..synthetic import data_record
-from .checkpoint import CheckpointError, append_run_info, load_checkpoint, save_checkpoint, training_lineage
+from .checkpoint import (CheckpointError, append_run_info, load_checkpoint, normalized_model_config, save_checkpoint,
+                         training_lineage)
 from .config import TrainConfig
 from .evaluate import BatchModel, evaluate
 
@@ -177,14 +178,23 @@ def _git_commit() -> str:
         return ""
 
 
-def _param_groups(model: nn.Module, cfg: TrainConfig) -> list[dict[str, Any]]:
-    """One AdamW group, or two when ``init_lr_scale`` slows the parameters copied by ``init_from``."""
-    if not (cfg.kind == "graphcovis" and cfg.init_from and cfg.init_lr_scale != 1):
-        return [{"params": list(model.parameters())}]
-    copied = set(model.covispose_parameter_names())
+def _param_groups(model: nn.Module, cfg: TrainConfig, grown_from: int | None = None) -> list[dict[str, Any]]:
+    """AdamW groups: one; or the fresh parameters and, when ``init_lr_scale`` slows them, those
+    copied by ``init_from`` (the pairwise parts); then, when ``grown_lr_scale`` is set and
+    ``init_from`` grew the model from ``grown_from`` layers, the appended layers ``convs.<l>.*``
+    (``l >= grown_from``) at ``lr * grown_lr_scale``."""
     named = list(model.named_parameters())
-    return [{"params": [p for n, p in named if n not in copied]},
-            {"params": [p for n, p in named if n in copied], "lr": cfg.lr * cfg.init_lr_scale}]
+    grown: set[str] = set()
+    if cfg.kind == "graphcovis" and cfg.init_from and grown_from is not None and cfg.grown_lr_scale != 1:
+        grown = {n for n, _ in named if n.startswith("convs.") and int(n.split(".")[1]) >= grown_from}
+    slow = cfg.kind == "graphcovis" and cfg.init_from and cfg.init_lr_scale != 1
+    copied = set(model.covispose_parameter_names()) - grown if slow else set()
+    groups = [{"params": [p for n, p in named if n not in copied | grown]}]
+    if slow:
+        groups.append({"params": [p for n, p in named if n in copied], "lr": cfg.lr * cfg.init_lr_scale})
+    if grown:
+        groups.append({"params": [p for n, p in named if n in grown], "lr": cfg.lr * cfg.grown_lr_scale})
+    return groups
 
 
 def bf16_autocast_supported(device: torch.device) -> bool:
@@ -332,10 +342,14 @@ def train(
     model_cfg = cfg.model_config()
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank
     lineage: list[dict] = []  # the stages before this run, recorded in its checkpoints
+    grown_from = None  # the init checkpoint's num_layers when this run appends layers to it
     if cfg.kind == "graphcovis" and cfg.init_from:
         init_ckpt = load_checkpoint(cfg.init_from)  # read once for the weights and the lineage
         model: nn.Module = init_graphcovis(cfg.init_from, model_cfg, ckpt=init_ckpt)
         lineage = training_lineage(cfg.init_from, ckpt=init_ckpt)
+        if init_ckpt.get("kind") == "graphcovis":
+            src_layers = normalized_model_config(init_ckpt)["num_layers"]
+            grown_from = src_layers if src_layers < model_cfg.num_layers else None
     else:
         model = build_model(cfg.kind, model_cfg.to_dict())
     model.to(device)
@@ -364,7 +378,7 @@ def train(
     steps_per_epoch = math.ceil(cfg.epoch_size / (cfg.batch_size * world))
     if max_steps_per_epoch:
         steps_per_epoch = min(steps_per_epoch, max_steps_per_epoch)
-    opt = torch.optim.AdamW(_param_groups(model, cfg), lr=cfg.lr, weight_decay=cfg.weight_decay, eps=cfg.adam_eps)
+    opt = torch.optim.AdamW(_param_groups(model, cfg, grown_from), lr=cfg.lr, weight_decay=cfg.weight_decay, eps=cfg.adam_eps)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg, cfg.epochs * steps_per_epoch))
     loss_fn = covispose_loss if cfg.kind == "covispose" else graph_covis_loss
 

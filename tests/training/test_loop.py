@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -175,9 +176,24 @@ def test_init_from_a_graphcovis_checkpoint_continues_its_weights(tiny_root, tiny
         ref, out = first.eval()(batch), start4.eval()(batch)
     for k in ("pose", "boundary", "covis_logit"):
         torch.testing.assert_close(out[k], ref[k], rtol=0, atol=1e-6)
-    g_deep = train(deeper, tiny_root, tmp_path / "g_deep", progress=False)
+    # --grown-lr-scale puts the appended layer (its EFM too, though EFMs count as pairwise parts)
+    # in a group of its own; without growth there is no such group
+    scaled = dataclasses.replace(deeper, grown_lr_scale=6.0, init_lr_scale=0.5)
+    fresh, copied, grown_group = loop_mod._param_groups(start4, scaled, grown_from=1)
+    names = {id(p): n for n, p in start4.named_parameters()}
+    assert {names[id(p)] for p in grown_group["params"]} == {n for n, _ in start4.named_parameters()
+                                                             if n.startswith("convs.1.")}
+    assert grown_group["lr"] == pytest.approx(6 * scaled.lr) and copied["lr"] == pytest.approx(0.5 * scaled.lr)
+    assert "convs.0.efm.linear2.weight" in {names[id(p)] for p in copied["params"]}
+    assert len(fresh["params"]) + len(copied["params"]) + len(grown_group["params"]) == len(list(start4.parameters()))
+    assert len(loop_mod._param_groups(start4, scaled, grown_from=None)) == 2
+    with pytest.raises(ValueError, match="grown_lr_scale"):
+        tiny_config("graphcovis", grown_lr_scale=0)
+    g_deep = train(dataclasses.replace(deeper, grown_lr_scale=6.0), tiny_root, tmp_path / "g_deep", progress=False)
     trained = load_model(g_deep, kind="graphcovis")
     assert trained.cfg.num_layers == 2 and trained.convs[1].mcm.linear2.weight.any()
+    lrs = [g["lr"] for g in load_checkpoint(tmp_path / "g_deep" / "last.pt")["optimizer"]["param_groups"]]
+    assert len(lrs) == 2 and lrs[1] == pytest.approx(6 * lrs[0])  # fresh, grown (init_lr_scale 1)
     with pytest.raises(ValueError, match="in num_layers;"):  # fewer layers would drop trained ones
         loop_mod.init_graphcovis(g_deep, cfg.model_config())
     smaller = tiny_config("graphcovis", init_from=str(g1), group_sizes=[2, 3],
