@@ -118,10 +118,9 @@ def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig, *, ckp
         n = model_cfg.max_nodes
         state["node_embedding.weight"] = torch.cat(
             [rows[:n], rows[1:].mean(0, keepdim=True).expand(max(0, n - len(rows)), -1)])
-        model.make_identity_layers(src.cfg.num_layers)
-        state.update({k: v for k, v in model.state_dict().items()
-                      if k.startswith("convs.") and int(k.split(".")[1]) >= src.cfg.num_layers})
+        state.update({k: v for k, v in model.state_dict().items() if k not in state})  # appended layers
         model.load_state_dict(state)
+        model.make_identity_layers(src.cfg.num_layers)
         return model.train()
     return GraphCoVis.from_covispose(src, model_cfg)  # load_model gives only the two kinds
 
