@@ -34,6 +34,13 @@ from .labels import (
     pair_score_matrix,
 )
 from .raycast import VISIBILITY_EPS, cast_rays, polygon_segments, segment_visible
+from .upright import (
+    UprightPose,
+    bearings_from_pixels,
+    solve_upright_minimal,
+    solve_upright_pose,
+    upright_scale_from_floor,
+)
 
 __all__ = [
     "TWO_PI",
@@ -71,4 +78,9 @@ __all__ = [
     "connectivity_percent",
     "align_poses",
     "align_se2",
+    "UprightPose",
+    "bearings_from_pixels",
+    "solve_upright_minimal",
+    "solve_upright_pose",
+    "upright_scale_from_floor",
 ]
