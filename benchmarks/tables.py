@@ -48,6 +48,10 @@ from graph_covis_pyg.metrics import pose_errors, summarize
 __all__ = [
     "METHODS",
     "METHOD_LABELS",
+    "MATCHING_METHODS",
+    "PAPER_METHODS",
+    "matching_summary",
+    "format_matching_summary",
     "METRICS",
     "PAPER",
     "PAPER_SOURCE",
@@ -74,9 +78,15 @@ __all__ = [
     "format_references",
 ]
 
-#: Methods in the paper's row order, and their table labels.
-METHODS = ("greedy", "pgo", "graphcovis")
-METHOD_LABELS = {"greedy": "CoVisPose + Greedy", "pgo": "CoVisPose + PGO", "graphcovis": "Graph-CoVis"}
+#: Methods in the paper's row order, then the two that use feature matches (the optional
+#: ``[matching]`` extra: rows present only when the benchmark ran them), and their table labels.
+METHODS = ("greedy", "pgo", "graphcovis", "matches", "hybrid")
+#: The methods of the paper (the rows with published numbers, :data:`PAPER`).
+PAPER_METHODS = ("greedy", "pgo", "graphcovis")
+METHOD_LABELS = {"greedy": "CoVisPose + Greedy", "pgo": "CoVisPose + PGO", "graphcovis": "Graph-CoVis",
+                 "matches": "Matches + PGO", "hybrid": "Hybrid (Graph-CoVis + matches)"}
+#: The methods that need feature matches.
+MATCHING_METHODS = ("matches", "hybrid")
 #: Reference rows (no skill), tabulated apart from :data:`METHODS`, and their labels.
 REFERENCES = ("chance", "zero_motion")
 REFERENCE_LABELS = {"chance": "Chance", "zero_motion": "Zero motion"}
@@ -279,7 +289,7 @@ def _build(
             mine = [r for r in recs if r["method"] == m]
             rows.append(Row(keys, m, OURS, len(mine), _stats(mine)))
         if paper is not None:
-            for m in METHODS:
+            for m in PAPER_METHODS:
                 entry = paper.get((*keys, m))
                 if entry is not None:
                     rows.append(Row(keys, m, PAPER_SOURCE, entry.get("groups"), entry.get("stats")))
@@ -801,3 +811,51 @@ PAPER: dict[str, dict[tuple, dict[str, Any]]] = {
         **_cell(("Five", "100%"), 219, *_FIVE_FULL),
     },
 }
+
+
+# ----------------------------------------------------------------------------
+# Feature matching: how often it was used
+# ----------------------------------------------------------------------------
+def matching_summary(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per group size (``"3"``, ...) and ``"all"``: how often feature matching contributed.
+
+    Reads the ``matching_contributed`` field of the ``hybrid`` records (a match factor was added to
+    Graph-CoVis's poses) and the ``connected`` field of the ``matches`` records (panoramas that match
+    factors connect to the origin).
+
+    Returns:
+        ``{size: {"groups", "hybrid_contributed", "hybrid_contributed_share",
+        "matches_fully_connected", "matches_fully_connected_share"}}``; empty without those records.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    hyb = [r for r in records if r["method"] == "hybrid"]
+    mat = {_group_key(r): r for r in records if r["method"] == "matches"}
+    if not hyb:
+        return out
+    for key in [*sorted({r["size"] for r in hyb}), "all"]:
+        sel = [r for r in hyb if key == "all" or r["size"] == key]
+        contributed = sum(bool(r.get("matching_contributed")) for r in sel)
+        full = sum(all(mat[_group_key(r)].get("connected", [])) for r in sel if _group_key(r) in mat)
+        out[str(key)] = {"groups": len(sel), "hybrid_contributed": contributed,
+                         "hybrid_contributed_share": contributed / len(sel) if sel else 0.0,
+                         "matches_fully_connected": full,
+                         "matches_fully_connected_share": full / len(sel) if sel else 0.0}
+    return out
+
+
+def format_matching_summary(summary: Mapping[str, Mapping[str, Any]], markdown: bool = False) -> str:
+    """:func:`matching_summary` as a small table (empty string when there is none)."""
+    if not summary:
+        return ""
+    head = ["Group size", "Groups", "Matching contributed (Hybrid)", "Fully connected by matches"]
+    body = [[_size_name(int(k)) if k != "all" else "all", str(v["groups"]),
+             f"{v['hybrid_contributed']} ({100 * v['hybrid_contributed_share']:.0f}%)",
+             f"{v['matches_fully_connected']} ({100 * v['matches_fully_connected_share']:.0f}%)"]
+            for k, v in summary.items()]
+    title = "Share of groups where feature matching contributed"
+    if markdown:
+        return "\n".join([f"### {title}", "", "| " + " | ".join(head) + " |", "| --- | ---: | ---: | ---: |",
+                          *("| " + " | ".join(r) + " |" for r in body)])
+    widths = [max(len(h), *(len(r[i]) for r in body)) for i, h in enumerate(head)]
+    return "\n".join([title, *("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths)))
+                               for row in [head, ["-" * w for w in widths], *body])])

@@ -15,6 +15,9 @@ SPEC §5 and the Graph-CoVis paper (§4.2):
 * **PGO** (:func:`pose_graph_optimization`): GTSAM ``Pose2`` factor graph with
   a prior on the origin and a between factor per pair, solved by
   Levenberg–Marquardt from the greedy solution.
+* **Matches + PGO** (:func:`match_pose_graph`) and **Hybrid** (:func:`hybrid_pose_graph`): pose
+  graphs of feature-match relative poses (:class:`MatchEdge`, from
+  :mod:`graph_covis_pyg.matching`), alone or added to Graph-CoVis's poses, with robust kernels.
 
 Conventions shared by both:
 
@@ -39,7 +42,7 @@ from typing import TYPE_CHECKING, Mapping
 import networkx as nx
 import numpy as np
 
-from graph_covis_pyg.geometry.frames import se2_compose, se2_inverse, wrap_angle
+from graph_covis_pyg.geometry.frames import rot2, se2_compose, se2_inverse, wrap_angle
 
 if TYPE_CHECKING:
     import gtsam
@@ -51,6 +54,11 @@ __all__ = [
     "measurement_edges",
     "PRIOR_SIGMAS",
     "BETWEEN_SIGMAS",
+    "MatchEdge",
+    "match_covariance",
+    "match_pose_graph",
+    "hybrid_pose_graph",
+    "MATCH_MIN_INLIERS",
 ]
 
 #: Prior sigmas on a component's anchor, Pose2 order (x m, y m, theta rad) (SPEC §5).
@@ -303,3 +311,316 @@ def pose_graph_optimization(
     poses[origin] = 0.0  # exact, not 1e-17
     poses[:, 2] = wrap_angle(poses[:, 2])
     return poses
+
+
+# ----------------------------------------------------------------------------
+# Feature matches in the pose graph: Matches + PGO and Hybrid (the [matching] extra)
+# ----------------------------------------------------------------------------
+# The inlier threshold, the kernels and the Graph-CoVis prior below were chosen by a grid search on
+# textured synthetic homes (``python -m datasets.synthetic --homes 30 --seed 5 --width 1024 --style
+# real``, 24 groups of 3-5 panoramas: median ARE / ATE of both methods), never on real tours:
+# inliers 10 / 15 / 25 / 40, match kernel 1 / 2 / 5 / none, prior sigmas x0.5 / 1 / 2, prior kernel
+# Huber or Cauchy of width 1.5 / 5. The sigma floors and length sigmas are set by hand.
+#: Fewest solver inliers for a pair to give a factor (:func:`match_pose_graph`, :func:`hybrid_pose_graph`).
+MATCH_MIN_INLIERS = 25
+#: Cauchy kernel width of the match factors, in units of their (whitened) sigmas.
+MATCH_KERNEL = 2.0
+#: Floors on a match factor's sigmas (radians): the solver's stds come from its residuals alone
+#: and are overconfident for a few dozen inliers.
+MATCH_MIN_YAW_SIGMA = float(np.radians(0.5))
+MATCH_MIN_DIRECTION_SIGMA = float(np.radians(1.0))
+#: Sigma of a floor-point baseline length: this share of the length plus MATCH_LENGTH_SIGMA_M.
+MATCH_LENGTH_REL_SIGMA = 0.1
+MATCH_LENGTH_SIGMA_M = 0.05
+#: Baseline length (m) and its sigma (m) for a pair whose length no floor point gives (Matches +
+#: PGO only; the hybrid takes Graph-CoVis's): direction and yaw constrain, the length barely.
+MATCH_UNKNOWN_LENGTH_M = 2.0
+MATCH_UNKNOWN_LENGTH_SIGMA_M = 2.0
+#: Hybrid: sigmas (x m, y m, theta rad) of the between factors from Graph-CoVis's own poses on a
+#: pair of co-visibility 1; a pair of predicted co-visibility ``c`` gets these over
+#: ``max(c, HYBRID_MIN_COVIS)``.
+HYBRID_GC_SIGMAS = (0.3, 0.3, 0.15)
+HYBRID_MIN_COVIS = 0.1
+#: Hybrid: kernel (``"cauchy"`` or ``"huber"``) and width (whitened units) of Graph-CoVis's
+#: between factors, so that consistent matches can move a wrong prediction.
+HYBRID_GC_KERNEL_TYPE = "cauchy"
+HYBRID_GC_KERNEL = 5.0
+#: Hybrid: sigma of a match factor's length taken from Graph-CoVis's translation, as a share of
+#: that length (at least HYBRID_GC_LENGTH_SIGMA_M).
+HYBRID_GC_LENGTH_REL_SIGMA = 0.3
+HYBRID_GC_LENGTH_SIGMA_M = 0.2
+
+
+@dataclass
+class MatchEdge:
+    """Relative pose of one pair from feature matches (up to the baseline length).
+
+    Attributes:
+        i, j: panoramas of the pair (the pose is of ``j`` in ``i``'s frame).
+        yaw: yaw of ``i_T_j`` (radians).
+        direction: ``[2]`` unit vector, the position of ``j`` in ``i``'s frame.
+        num_inliers: matches consistent with the pose.
+        yaw_std, direction_std: 1-sigma uncertainties (radians) of ``yaw`` and of the angle of
+            ``direction``.
+        length: baseline length ``|i_T_j[:2]|`` (metres) from floor points at the camera
+            height, or ``None`` when too few floor points were matched.
+    """
+
+    i: int
+    j: int
+    yaw: float
+    direction: np.ndarray
+    num_inliers: int
+    yaw_std: float
+    direction_std: float
+    length: float | None = None
+
+    def __post_init__(self) -> None:
+        d = np.asarray(self.direction, dtype=np.float64).reshape(2)
+        self.direction = d / np.linalg.norm(d)
+
+    def pose(self, length: float) -> np.ndarray:
+        """``i_T_j [3]`` with baseline ``length`` (metres)."""
+        return np.array([length * self.direction[0], length * self.direction[1], self.yaw])
+
+    def reversed(self) -> "MatchEdge":
+        """The same measurement as a pose of ``i`` in ``j``'s frame."""
+        back = se2_inverse(self.pose(1.0))
+        return MatchEdge(self.j, self.i, float(back[2]), back[:2], self.num_inliers, self.yaw_std,
+                         self.direction_std, self.length)
+
+
+def match_covariance(edge: MatchEdge, length: float, length_sigma: float) -> np.ndarray:
+    """``[3, 3]`` covariance of a match factor ``i_T_j`` in the tangent space GTSAM's
+    ``BetweenFactorPose2`` error lives in (translation in the measured ``j`` frame, then theta):
+    ``length_sigma`` (m) along the baseline direction, ``length * direction_std`` across it,
+    ``yaw_std`` on theta, each floored (:data:`MATCH_MIN_YAW_SIGMA`, :data:`MATCH_MIN_DIRECTION_SIGMA`)."""
+    d = edge.direction
+    nrm = np.array([-d[1], d[0]])
+    across = max(length, 0.1) * max(edge.direction_std, MATCH_MIN_DIRECTION_SIGMA)
+    cov_i = length_sigma**2 * np.outer(d, d) + across**2 * np.outer(nrm, nrm)
+    r = rot2(-edge.yaw)
+    cov = np.zeros((3, 3))
+    cov[:2, :2] = r @ cov_i @ r.T
+    cov[2, 2] = max(edge.yaw_std, MATCH_MIN_YAW_SIGMA) ** 2
+    return cov
+
+
+def _robust(kernel: str, width: float, cov: np.ndarray):
+    import gtsam
+
+    est = (gtsam.noiseModel.mEstimator.Cauchy if kernel == "cauchy" else gtsam.noiseModel.mEstimator.Huber).Create(width)
+    return gtsam.noiseModel.Robust.Create(est, gtsam.noiseModel.Gaussian.Covariance(cov))
+
+
+def _kept(edges: list[MatchEdge], n: int, min_inliers: int) -> list[MatchEdge]:
+    out = []
+    for e in edges:
+        if not (0 <= e.i < n and 0 <= e.j < n) or e.i == e.j:
+            raise ValueError(f"match edge {(e.i, e.j)} is not a pair of distinct nodes in [0, {n})")
+        if e.num_inliers >= min_inliers:
+            out.append(e)
+    return out
+
+
+def _solve(graph, init: np.ndarray):
+    import gtsam
+
+    values = gtsam.Values()
+    for k in range(init.shape[0]):
+        values.insert(k, _pose2(init[k]))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(LM_MAX_ITERATIONS)
+    params.setRelativeErrorTol(LM_RELATIVE_ERROR_TOL)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    world = np.array([[p.x(), p.y(), p.theta()] for p in (result.atPose2(k) for k in range(init.shape[0]))])
+    return world, float(graph.error(result))
+
+
+def _in_origin_frame(world: np.ndarray, origin: int) -> np.ndarray:
+    poses = se2_compose(se2_inverse(world[origin]), world)
+    poses[origin] = 0.0
+    poses[:, 2] = wrap_angle(poses[:, 2])
+    return poses
+
+
+def _chain(n: int, origin: int, rel: dict[tuple[int, int], np.ndarray], weight: dict[tuple[int, int], float],
+           without: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray, list[tuple[int, int]]]:
+    """Poses chained from ``origin`` along the maximum-``weight`` spanning tree of the pairs in
+    ``weight`` (``rel[(i, j)]`` = ``i_T_j``, both directions present), leaving out the pair
+    ``without``. Returns ``(poses [N, 3], reached [N] bool, tree edges)``; unreached nodes sit at
+    the origin's pose."""
+    graph = nx.Graph()
+    graph.add_nodes_from(range(n))
+    for (i, j), w in weight.items():
+        if without is None or {i, j} != set(without):
+            graph.add_edge(i, j, weight=w)
+    tree = nx.maximum_spanning_tree(graph, algorithm="kruskal")
+    poses = np.zeros((n, 3))
+    reached = np.zeros(n, dtype=bool)
+    reached[origin] = True
+    edges = list(nx.bfs_edges(tree, origin, sort_neighbors=sorted))
+    for parent, child in edges:
+        poses[child] = se2_compose(poses[parent], rel[(parent, child)])
+        reached[child] = True
+    return poses, reached, edges
+
+
+def _tree_starts(n: int, origin: int, rel: dict[tuple[int, int], np.ndarray],
+                 weight: dict[tuple[int, int], float]) -> tuple[list[np.ndarray], np.ndarray]:
+    """Initial estimates for a robust pose graph: the poses chained along the maximum-weight
+    spanning tree, then along the best tree without each of its edges in turn (so that one
+    wrong pair in the tree does not decide the local minimum). Returns ``(inits, reached)``."""
+    first, reached, tree = _chain(n, origin, rel, weight)
+    starts = [first]
+    for e in tree:
+        alt, alt_reached, _ = _chain(n, origin, rel, weight, without=e)
+        if np.array_equal(alt_reached, reached):
+            starts.append(alt)
+    return starts, reached
+
+
+def match_pose_graph(
+    n: int, edges: list[MatchEdge], origin: int | None = None, min_inliers: int = MATCH_MIN_INLIERS,
+) -> tuple[np.ndarray, dict]:
+    """Matches + PGO: global poses from feature-match relative poses alone (no learned model).
+
+    Every pair with at least ``min_inliers`` solver inliers gives a GTSAM ``BetweenFactorPose2``
+    ``i_T_j`` = (yaw, baseline direction x length) with the anisotropic covariance of
+    :func:`match_covariance` (length from floor points: sigma :data:`MATCH_LENGTH_REL_SIGMA` of
+    it + :data:`MATCH_LENGTH_SIGMA_M`; no floor points: :data:`MATCH_UNKNOWN_LENGTH_M` with sigma
+    :data:`MATCH_UNKNOWN_LENGTH_SIGMA_M`) and a Cauchy kernel of width :data:`MATCH_KERNEL`;
+    pairs below the threshold give none. A prior (:data:`PRIOR_SIGMAS`) holds the origin; the
+    initial estimate chains the factors along their maximum-inlier spanning tree, and along the
+    best tree without each of its edges in turn; Levenberg–Marquardt (as
+    :func:`pose_graph_optimization`) runs from each and the solution of lowest robust cost is kept.
+
+    Panoramas that no chain of factors connects to the origin have no measured pose: they are
+    put at the origin's pose (zero motion, the reference row of that name), and
+    ``info["connected"]`` says which they are.
+
+    Args:
+        n: number of panoramas ``N``.
+        edges: :class:`MatchEdge` per pair (any subset, either direction, each pair at most once).
+        origin: output frame's node (default: the panorama with the most inliers over its kept
+            pairs; ties: the lowest index).
+        min_inliers: fewest inliers for a factor (default: :data:`MATCH_MIN_INLIERS`).
+
+    Returns:
+        ``(poses [N, 3], info)``: ``origin_T_k`` (x m, y m, yaw rad); ``info`` has ``origin``,
+        ``connected`` ([N] bool list), ``factors`` (pairs with a factor, ``[[i, j], ...]``).
+    """
+    import gtsam
+
+    kept = _kept(edges, n, min_inliers)
+    if origin is None:
+        support = np.zeros(n)
+        for e in kept:
+            support[e.i] += e.num_inliers
+            support[e.j] += e.num_inliers
+        origin = int(np.argmax(support))
+    _check_origin(origin, n)
+    known = [e.length for e in kept if e.length is not None]
+    rel, weight = {}, {}
+    graph = gtsam.NonlinearFactorGraph()
+    for e in kept:
+        if e.length is not None:
+            length, sigma = e.length, MATCH_LENGTH_REL_SIGMA * e.length + MATCH_LENGTH_SIGMA_M
+        else:
+            length, sigma = float(np.median(known)) if known else MATCH_UNKNOWN_LENGTH_M, MATCH_UNKNOWN_LENGTH_SIGMA_M
+        meas = e.pose(length)
+        graph.add(gtsam.BetweenFactorPose2(e.i, e.j, _pose2(meas),
+                                           _robust("cauchy", MATCH_KERNEL, match_covariance(e, length, sigma))))
+        rel[(e.i, e.j)], rel[(e.j, e.i)] = meas, se2_inverse(meas)
+        weight[(e.i, e.j)] = float(e.num_inliers)
+    starts, reached = _tree_starts(n, origin, rel, weight)
+    info = {"origin": origin, "connected": reached.tolist(), "factors": [[e.i, e.j] for e in kept]}
+    if not kept:
+        return starts[0], info
+    prior = gtsam.noiseModel.Diagonal.Sigmas(np.array(PRIOR_SIGMAS))
+    graph.add(gtsam.PriorFactorPose2(origin, _pose2(np.zeros(3)), prior))
+    # Unreached nodes appear in no factor: hold them where they are so that the system is determined.
+    for k in np.flatnonzero(~reached):
+        graph.add(gtsam.PriorFactorPose2(int(k), _pose2(np.zeros(3)), prior))
+    world, _ = min((_solve(graph, init) for init in starts), key=lambda r: r[1])
+    poses = _in_origin_frame(world, origin)
+    poses[~reached] = 0.0  # the documented fallback, exactly
+    return poses, info
+
+
+def hybrid_pose_graph(
+    poses: np.ndarray, covis: np.ndarray, origin: int, edges: list[MatchEdge],
+    min_inliers: int = MATCH_MIN_INLIERS,
+) -> tuple[np.ndarray, dict]:
+    """Hybrid: Graph-CoVis's poses and co-visibility as priors, feature-match factors added.
+
+    Factors: a ``BetweenFactorPose2`` per pair with Graph-CoVis's relative pose
+    ``inverse(poses[i]) ∘ poses[j]`` and sigmas :data:`HYBRID_GC_SIGMAS` divided by the pair's
+    predicted co-visibility (at least :data:`HYBRID_MIN_COVIS`), robust kernel
+    :data:`HYBRID_GC_KERNEL_TYPE` of width :data:`HYBRID_GC_KERNEL`; a match factor (as
+    :func:`match_pose_graph`'s, Cauchy kernel) per pair with at least ``min_inliers`` inliers, its length from floor points when there are
+    some, else Graph-CoVis's translation norm with sigma :data:`HYBRID_GC_LENGTH_REL_SIGMA` of
+    it (at least :data:`HYBRID_GC_LENGTH_SIGMA_M`); a prior on the origin. Levenberg–Marquardt
+    runs from Graph-CoVis's poses and from the match factors chained along their maximum-inlier
+    spanning tree (and that tree without each of its edges in turn; Graph-CoVis's relative
+    poses for panoramas no match reaches), and the solution of lowest robust cost is kept, so
+    that consistent matches can correct a wrong prediction while a wrong match is outweighed.
+    Without a kept match factor the result is Graph-CoVis's poses unchanged.
+
+    Args:
+        poses: ``[N, 3]`` Graph-CoVis's ``origin_T_k`` (x m, y m, yaw rad).
+        covis: ``[N, N]`` predicted pair co-visibility in ``[0, 1]``.
+        origin: the output frame's node (Graph-CoVis's selected origin).
+        edges: :class:`MatchEdge` per pair.
+        min_inliers: fewest inliers for a match factor (default: :data:`MATCH_MIN_INLIERS`).
+
+    Returns:
+        ``(poses [N, 3], info)``: ``origin_T_k``; ``info`` has ``contributed`` (a match factor
+        was added), ``factors`` (its pairs), ``start`` (``"graphcovis"`` or ``"matches"``, the
+        initial estimate whose solution was kept).
+    """
+    import gtsam
+
+    poses = np.asarray(poses, dtype=np.float64)
+    n = poses.shape[0]
+    covis = np.asarray(covis, dtype=np.float64)
+    if poses.shape != (n, 3) or covis.shape != (n, n) or not np.isfinite(poses).all():
+        raise ValueError(f"poses must be finite [N, 3] and covis [N, N], got {poses.shape} and {covis.shape}")
+    _check_origin(origin, n)
+    kept = _kept(edges, n, min_inliers)
+    info: dict = {"contributed": bool(kept), "factors": [[e.i, e.j] for e in kept], "start": "graphcovis"}
+    if not kept:
+        return poses.copy(), info
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(gtsam.PriorFactorPose2(origin, _pose2(poses[origin]), gtsam.noiseModel.Diagonal.Sigmas(np.array(PRIOR_SIGMAS))))
+    gc_rel, rel, weight = {}, {}, {}
+    for i in range(n):
+        for j in range(i + 1, n):
+            c = max(0.5 * (covis[i, j] + covis[j, i]), HYBRID_MIN_COVIS)
+            r = se2_compose(se2_inverse(poses[i]), poses[j])
+            gc_rel[(i, j)], gc_rel[(j, i)] = r, se2_inverse(r)
+            sig = np.array(HYBRID_GC_SIGMAS) / c
+            noise = _robust(HYBRID_GC_KERNEL_TYPE, HYBRID_GC_KERNEL, np.diag(sig**2))
+            graph.add(gtsam.BetweenFactorPose2(i, j, _pose2(r), noise))
+            weight[(i, j)] = 0.0  # below every match edge: Graph-CoVis only where no match reaches
+    for e in kept:
+        if e.length is not None:
+            length, sigma = e.length, MATCH_LENGTH_REL_SIGMA * e.length + MATCH_LENGTH_SIGMA_M
+        else:
+            length = float(np.linalg.norm(gc_rel[(e.i, e.j)][:2]))
+            sigma = max(HYBRID_GC_LENGTH_REL_SIGMA * length, HYBRID_GC_LENGTH_SIGMA_M)
+        meas = e.pose(length)
+        graph.add(gtsam.BetweenFactorPose2(e.i, e.j, _pose2(meas),
+                                           _robust("cauchy", MATCH_KERNEL, match_covariance(e, length, sigma))))
+        rel[(e.i, e.j)], rel[(e.j, e.i)] = meas, se2_inverse(meas)
+        weight[(min(e.i, e.j), max(e.i, e.j))] = float(e.num_inliers)
+    for key, r in gc_rel.items():
+        rel.setdefault(key, r)
+    match_starts, _ = _tree_starts(n, origin, rel, weight)
+    best = None
+    for start, init in (("graphcovis", poses), *(("matches", s) for s in match_starts)):
+        world, cost = _solve(graph, se2_compose(poses[origin], init) if start == "matches" else init)
+        if best is None or cost < best[1] - 1e-9:
+            best = (world, cost, start)
+    info["start"] = best[2]
+    return _in_origin_frame(best[0], origin), info

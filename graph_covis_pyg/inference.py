@@ -1,5 +1,7 @@
 """Inference: poses of a group of panoramas with Graph-CoVis (origin selection) or with
-CoVisPose on every pair followed by a baseline (greedy spanning tree, pose graph optimisation).
+CoVisPose on every pair followed by a baseline (greedy spanning tree, pose graph optimisation),
+and, with feature matches (:mod:`graph_covis_pyg.matching`), Matches + PGO
+(:func:`predict_matches`) and the Hybrid of Graph-CoVis and matches (:func:`predict_hybrid`).
 
 All results are :class:`GroupPrediction`: poses ``origin_T_i`` (x, y in metres, yaw in radians)
 in the chosen origin's pano frame (:mod:`graph_covis_pyg.geometry.frames`).
@@ -14,7 +16,15 @@ import torch
 from torch import Tensor
 from torch_geometric.data import Batch, Data
 
-from .baselines import PairPredictions, greedy_spanning_tree, pose_graph_optimization
+from .baselines import (
+    MATCH_MIN_INLIERS,
+    MatchEdge,
+    PairPredictions,
+    greedy_spanning_tree,
+    hybrid_pose_graph,
+    match_pose_graph,
+    pose_graph_optimization,
+)
 from .data.groups import complete_edge_index
 from .geometry.alignment import align_poses
 from .geometry.frames import se2_compose, se2_inverse, vec4_to_pose
@@ -22,7 +32,8 @@ from .models.covispose import CoVisPose
 from .models.graphcovis import GraphCoVis
 
 __all__ = ["GroupPrediction", "predict_group", "covispose_pairs", "predict_baseline", "pair_covis_matrix",
-           "origin_ranks", "select_origin", "average_hypotheses"]
+           "origin_ranks", "select_origin", "average_hypotheses", "predict_matches", "predict_hybrid",
+           "match_score_matrix"]
 
 
 @dataclass
@@ -36,7 +47,10 @@ class GroupPrediction:
         boundary: ``[N, W]`` predicted floor-wall boundary elevation of each column (radians).
         hypotheses: Graph-CoVis only: ``[N, N, 3]``, row ``o`` = the poses predicted with
             panorama ``o`` as origin (before selection or averaging).
-        method: ``"graphcovis"``, ``"greedy"`` or ``"pgo"``.
+        method: ``"graphcovis"``, ``"greedy"``, ``"pgo"``, ``"matches"`` or ``"hybrid"``.
+        matching: ``"matches"`` and ``"hybrid"`` only: what the matches gave, e.g.
+            ``{"factors": [[i, j], ...], "contributed": bool, "connected": [...]}``
+            (:func:`predict_matches`, :func:`predict_hybrid`).
     """
 
     poses: np.ndarray
@@ -45,6 +59,7 @@ class GroupPrediction:
     boundary: np.ndarray
     hypotheses: np.ndarray | None = None
     method: str = "graphcovis"
+    matching: dict | None = None
 
 
 def _as_images(images: Tensor | Sequence[np.ndarray]) -> Tensor:
@@ -290,3 +305,54 @@ def predict_baseline(
     if method == "pgo":
         poses = pose_graph_optimization(pred, origin=origin, init=poses)
     return GroupPrediction(poses, origin, covis, boundary, method=method)
+
+
+def match_score_matrix(n: int, edges: Sequence[MatchEdge], min_inliers: int = MATCH_MIN_INLIERS) -> np.ndarray:
+    """A co-visibility stand-in from feature matches, ``[N, N]`` in [0, 1]: ``k / (k + min_inliers)``
+    for a pair with ``k`` solver inliers (0.5 at the factor threshold), 0 for unmatched pairs,
+    1 on the diagonal."""
+    out = np.eye(n)
+    for e in edges:
+        v = e.num_inliers / (e.num_inliers + min_inliers)
+        out[e.i, e.j] = out[e.j, e.i] = max(out[e.i, e.j], v)
+    return out
+
+
+def predict_matches(n: int, edges: Sequence[MatchEdge], width: int = 256,
+                    min_inliers: int = MATCH_MIN_INLIERS) -> GroupPrediction:
+    """Matches + PGO: poses of a group from feature-match relative poses alone
+    (:func:`~graph_covis_pyg.baselines.match_pose_graph`; the origin is the panorama with the most
+    inliers). Panoramas no match connects to the origin are put at the origin's pose;
+    ``matching["connected"]`` says which are connected.
+
+    Args:
+        n: number of panoramas.
+        edges: :class:`~graph_covis_pyg.baselines.MatchEdge` per matched pair
+            (:func:`graph_covis_pyg.matching.match_edges`).
+        width: columns of the (empty, NaN) boundary array, for plotting (default: 256).
+        min_inliers: fewest inliers for a pair's factor.
+
+    Returns:
+        :class:`GroupPrediction` with ``covis`` from :func:`match_score_matrix`.
+    """
+    poses, info = match_pose_graph(n, list(edges), min_inliers=min_inliers)
+    info["contributed"] = bool(info["factors"])
+    return GroupPrediction(poses, info["origin"], match_score_matrix(n, edges, min_inliers),
+                           np.full((n, width), np.nan), method="matches", matching=info)
+
+
+def predict_hybrid(graphcovis: GroupPrediction, edges: Sequence[MatchEdge],
+                   min_inliers: int = MATCH_MIN_INLIERS) -> GroupPrediction:
+    """Hybrid: a Graph-CoVis prediction refined with feature matches
+    (:func:`~graph_covis_pyg.baselines.hybrid_pose_graph`), in the same origin's frame; the
+    Graph-CoVis poses unchanged where no pair has enough inliers (``matching["contributed"]``
+    is then ``False``).
+
+    Args:
+        graphcovis: :func:`predict_group`'s prediction of the group.
+        edges: :class:`~graph_covis_pyg.baselines.MatchEdge` per matched pair.
+        min_inliers: fewest inliers for a match factor.
+    """
+    poses, info = hybrid_pose_graph(graphcovis.poses, graphcovis.covis, graphcovis.origin, list(edges), min_inliers)
+    return GroupPrediction(poses, graphcovis.origin, graphcovis.covis, graphcovis.boundary,
+                           hypotheses=None, method="hybrid", matching=info)

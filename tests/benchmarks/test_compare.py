@@ -13,7 +13,7 @@ if str(REPO) not in sys.path:  # benchmarks/ is a repo-root folder, not an insta
     sys.path.insert(0, str(REPO))
 
 from benchmarks import compare  # noqa: E402
-from benchmarks.tables import METHODS, make_record  # noqa: E402
+from benchmarks.tables import PAPER_METHODS as METHODS, make_record  # noqa: E402
 
 
 def _write_run(folder: Path, gcv_are: float, description: str = "synthetic homes, val split of seed 1") -> Path:

@@ -14,7 +14,6 @@ if str(REPO) not in sys.path:  # benchmarks/ is a repo-root folder, not an insta
 
 from benchmarks.tables import (  # noqa: E402
     METHOD_LABELS,
-    METHODS,
     PAPER,
     PAPER_SOURCE,
     REFERENCE_LABELS,
@@ -34,6 +33,7 @@ from benchmarks.tables import (  # noqa: E402
     reference_records,
     references_by_size,
 )
+from benchmarks.tables import PAPER_METHODS as METHODS  # noqa: E402  (records of the paper's three methods)
 from benchmarks.tables import _weighted_stat  # noqa: E402
 
 PAPER_TEX = REPO / "../shared/papers/graph-covis.tex"
@@ -414,3 +414,30 @@ def test_reference_table_is_apart_from_the_method_tables(records):
     assert REFERENCES_TITLE in text and all(REFERENCE_LABELS[m] in text for m in REFERENCES)
     md = format_references(table, markdown=True)
     assert "| Chance |" in md and "| Zero motion |" in md
+
+
+# ----------------------------------------------------------------------------
+# The feature-match rows
+# ----------------------------------------------------------------------------
+def test_matching_rows_tabulate_after_the_paper_methods_and_are_counted() -> None:
+    from benchmarks.tables import METHODS as ALL, MATCHING_METHODS, format_matching_summary, matching_summary
+
+    assert ALL[:3] == METHODS and set(ALL[3:]) == set(MATCHING_METHODS) == {"matches", "hybrid"}
+    recs = []
+    for k, (n, contributed, connected) in enumerate([(3, True, [True] * 3), (3, False, [True, False, True]),
+                                                     (4, True, [True, True, False, False])]):
+        for m in ALL:
+            extra = {"matches": {"connected": connected}, "hybrid": {"matching_contributed": contributed}}.get(m, {})
+            recs.append(make_record(m, k, f"home{k}/space", [f"p{i}" for i in range(n)], True, 100.0,
+                                    [0.1 * (ALL.index(m) + 1)] * n, [1.0] * n, **extra))
+    assert check_same_groups(recs) == list(ALL)
+    table = build_tables(recs)["by_size"]
+    assert [r.method for r in table.rows if r.keys == ("Three",)] == list(ALL)
+    text = format_table(table)
+    assert "Matches + PGO" in text and "Hybrid (Graph-CoVis + matches)" in text
+    s = matching_summary(recs)
+    assert s["3"]["groups"] == 2 and s["3"]["hybrid_contributed"] == 1 and s["3"]["matches_fully_connected"] == 1
+    assert s["4"]["hybrid_contributed_share"] == 1.0 and s["4"]["matches_fully_connected"] == 0
+    assert s["all"]["hybrid_contributed"] == 2 and s["all"]["groups"] == 3
+    assert "2 (67%)" in format_matching_summary(s) and format_matching_summary({}) == ""
+    assert matching_summary([r for r in recs if r["method"] not in MATCHING_METHODS]) == {}
