@@ -4,25 +4,32 @@ The recipe is a folder of config files, one per step, run in file-name order
 (``recipes/cpu/``, :data:`RECIPE_DIR`; :func:`load_recipe`):
 
 ``00-data.toml``
-    ``[data]`` ``seed``, ``homes``, ``width``: the training data (``python -m datasets.synthetic``).
+    ``[data]`` ``seed``, ``homes``, ``width`` and optionally ``style`` (``"basic"``, the default,
+    or ``"real"``): the training data (``python -m datasets.synthetic``).
 ``10-covispose.toml``, ``20-graphcovis.toml``, ...
     a ``graph-covis train`` stage: ``[train]`` (with ``kind``), ``[model]``, ``[model.feature]``,
     ``[loss]`` as for ``graph-covis train --config`` (the files double as examples of it), and a
     ``[recipe]`` table that ``graph-covis train`` ignores: ``init_from`` (the run whose
     ``best.pt`` the stage starts from) and ``homes_factor`` (train on that many times the data's
     homes, with its val and test homes: ``python -m datasets.synthetic --partition-homes``).
-``40-graphcovis-soup.toml``
+``40-graphcovis-soup.toml`` (a recipe may have soups)
     ``[soup]`` ``of``: ``graph-covis soup`` of those runs' ``best.pt`` (the mean of their weights).
 ``50-export.toml``
     ``[export]`` ``file = "run"``: ``graph-covis export`` of each run's ``best.pt`` as
     ``<file>.pt`` and its metadata ``<file>.json``.
 
 A step's run folder is ``runs/<name>``, the file name without its number (``21-graphcovis-more.toml``:
-``runs/graphcovis-more``). Without a data file the data is :func:`retrain`'s ``train_data``;
-without an export file the last step of each kind is exported as ``<kind>_cpu``. So a recipe
-of three stages is three files: ``10-covispose.toml``, ``20-graphcovis.toml``,
+``runs/graphcovis-more``). Without a data file the data is :func:`retrain`'s ``train_data``
+and ``style``; without an export file the last step of each kind is exported as ``<kind>_cpu``.
+So a recipe of three stages is three files: ``10-covispose.toml``, ``20-graphcovis.toml``,
 ``30-graphcovis-more.toml``; ``python -m benchmarks.retrain FOLDER`` runs one (without the
 benchmark that ``python -m benchmarks.zind --retrain`` runs after the shipped recipe).
+
+A stage file holds no folder of this machine. A stage whose model has a frozen trunk
+(``model.feature.freeze_trunk``, e.g. the ``lite0`` preset) trains from cached trunk features
+(``train.feature_cache``): :func:`retrain` adds ``--set train.feature_cache=DIR``, by default
+``feature-cache`` beside the runs folder (:func:`stage_argv`), shared by every such stage (its
+files are keyed by image content and trunk weights, so they are never stale).
 
 The shipped ``cpu`` recipe: the training data, ``graph-covis train covispose``, then
 ``graph-covis train graphcovis --init-from`` its ``best.pt``, then eleven more Graph-CoVis
@@ -31,21 +38,31 @@ the node loss's translation halves at a tenth, the last eight with the relative 
 as well, the last two on groups of 4 and 5 only), then the soup of the last two, then the export
 of the CoVisPose stage and the soup. Every stage trains on twice the homes of the training data
 with its val and test homes. ``tests/benchmarks/test_retrain.py`` checks that the recipe's
-training configs equal the ones recorded in the shipped metadata.
-
-Every stage resumes: a run folder whose ``last.pt`` has all the stage's epochs is kept, one
-with an earlier ``last.pt`` continues with ``--resume``, so an interrupted ``--retrain`` picks up where it
-stopped; a soup is made again when an ingredient's ``best.pt`` changed. On the 2-core development
+training configs equal the ones recorded in the shipped metadata. On the 2-core development
 machine the first ten stages took 2.6, 4.2, 3.3, 3.0, 2.6, 2.7, 1.2, 2.6, 1.2 and 3.0 CPU-hours
 (26.3 in all, 14.2 wall-hours at 2 threads, bf16 on AMX) and the eleventh to thirteenth 5.6, 1.5
 and 4.0 (3.1, 0.8 and 2.1 wall-hours, float32 on an AVX2-only CPU), 37.3 CPU-hours in all (the
-soup: 20 seconds);
-the same seeds give the same data and draws, but a different thread count or CPU gives
+soup: 20 seconds).
+
+``recipes/lite0/`` (``python -m benchmarks.retrain recipes/lite0``): the ``lite0`` preset (a
+frozen ImageNet EfficientNet-Lite0 trunk) on ``python -m datasets.synthetic --seed 1 --homes 800
+--width 512 --style real``; ``graph-covis train covispose`` (120 epochs from cached trunk
+features, one feature variant), ``graph-covis train graphcovis --init-from`` its ``best.pt`` (36
+epochs of 512 groups, the copied pairwise parts at a tenth of the learning rate) and the export
+of both as ``covispose_lite0`` / ``graphcovis_lite0``. With one training thread, bf16, the other
+core busy and the trunk features cached (their one pass: about 7 minutes), the CoVisPose stage
+took 0.64 CPU-hours (42 wall-minutes) and the Graph-CoVis stage about 45 seconds per epoch.
+
+Every stage resumes: a run folder whose ``last.pt`` has all the stage's epochs is kept, one
+with an earlier ``last.pt`` continues with ``--resume``, so an interrupted ``--retrain`` picks up where it
+stopped; a soup is made again when an ingredient's ``best.pt`` changed.
+The same seeds give the same data and draws, but a different thread count or CPU gives
 slightly different floating-point results, so retrained metrics match the shipped ones
 closely, not bit for bit.
 """
 from __future__ import annotations
 
+import json
 import os
 import re
 import sys
@@ -55,6 +72,10 @@ from typing import Any, Callable, Sequence, Union
 
 #: The shipped ``cpu`` checkpoints' recipe folder.
 RECIPE_DIR = Path(__file__).resolve().parents[1] / "recipes" / "cpu"
+#: Render styles of the synthetic training data (``python -m datasets.synthetic --style``).
+STYLES = ("basic", "real")
+#: Folder name of the trunk feature cache beside the runs folder (:func:`retrain`).
+FEATURE_CACHE_DIR = "feature-cache"
 
 
 @dataclass(frozen=True)
@@ -131,12 +152,32 @@ Step = Union[Stage, Soup, Export]
 
 
 @dataclass(frozen=True)
+class Data:
+    """A recipe's data file: ``python -m datasets.synthetic --seed SEED --homes HOMES --width WIDTH
+    --style STYLE``."""
+
+    seed: int
+    homes: int
+    #: panorama width (pixels)
+    width: int
+    #: render style, one of :data:`STYLES`
+    style: str = "basic"
+
+    @property
+    def train_data(self) -> tuple[int, int, int]:
+        """``(seed, homes, width)``, as :func:`retrain`'s ``train_data``."""
+        return (self.seed, self.homes, self.width)
+
+
+@dataclass(frozen=True)
 class Recipe:
     """A recipe folder as loaded by :func:`load_recipe`."""
 
     #: ``(seed, homes, width)`` of the data file, ``None`` without one
     data: tuple[int, int, int] | None
     steps: tuple[Step, ...]
+    #: the data file's render style (one of :data:`STYLES`), ``None`` without a data file
+    style: str | None = None
 
 
 def _table(path: Path, d: dict[str, Any], name: str, keys: dict[str, type]) -> dict[str, Any]:
@@ -158,9 +199,9 @@ def step_name(path: Path) -> str:
     return re.sub(r"^\d+[-_]", "", path.stem)
 
 
-def load_step(path: str | os.PathLike) -> Step | tuple[int, int, int]:
+def load_step(path: str | os.PathLike) -> Step | Data:
     """One recipe file: a :class:`Stage` (``[train]``), :class:`Soup` (``[soup]``),
-    :class:`Export` (``[export]``) or the data ``(seed, homes, width)`` (``[data]``).
+    :class:`Export` (``[export]``) or the :class:`Data` (``[data]``).
 
     A soup's ``kind`` and ``homes_factor`` are its ingredients' (:func:`load_recipe` fills them in).
 
@@ -178,11 +219,14 @@ def load_step(path: str | os.PathLike) -> Step | tuple[int, int, int]:
     if kinds == ["data"]:
         if set(d) != {"data"}:
             raise ValueError(f"{path}: a data file has only [data]")
-        t = _table(path, d, "data", {"seed": int, "homes": int, "width": int})
+        t = _table(path, d, "data", {"seed": int, "homes": int, "width": int, "style": str})
         missing = [k for k in ("seed", "homes", "width") if k not in t]
         if missing:
             raise ValueError(f"{path}: data.{missing[0]} is missing")
-        return (t["seed"], t["homes"], t["width"])
+        style = t.get("style", "basic")
+        if style not in STYLES:
+            raise ValueError(f"{path}: data.style: expected one of {', '.join(map(repr, STYLES))}, got {style!r}")
+        return Data(t["seed"], t["homes"], t["width"], style)
     if kinds == ["soup"]:
         t = _table(path, d, "soup", {"of": list})
         if set(d) != {"soup"} or len(t.get("of", [])) < 2 or not all(isinstance(x, str) for x in t["of"]):
@@ -215,10 +259,12 @@ def load_recipe(folder: str | os.PathLike) -> Recipe:
     files = sorted(p for p in folder.iterdir() if p.suffix in (".toml", ".json") and p.is_file())
     if not files:
         raise ValueError(f"{folder}: no recipe files (*.toml)")
-    data, steps, made = None, [], {}
+    data: Data | None = None
+    steps: list[Step] = []
+    made: dict[str, Stage | Soup] = {}
     for path in files:
         step = load_step(path)
-        if isinstance(step, tuple):
+        if isinstance(step, Data):
             if data is not None:
                 raise ValueError(f"{path}: a second data file")
             data = step
@@ -243,17 +289,21 @@ def load_recipe(folder: str | os.PathLike) -> Recipe:
             raise ValueError(f"{path}: run folder {step.run_name!r} is an earlier step's too")
         made[step.run_name] = step
         steps.append(step)
-    return Recipe(data, tuple(steps))
+    if data is None:
+        return Recipe(None, tuple(steps))
+    return Recipe(data.train_data, tuple(steps), data.style)
 
 
 _SHIPPED = load_recipe(RECIPE_DIR)
 #: The shipped ``cpu`` checkpoints' recipe steps (``recipes/cpu/``, without its data file).
 RECIPE: tuple[Step, ...] = _SHIPPED.steps
 #: ``(seed, homes, width)`` of the training data (``recipes/cpu/00-data.toml``): ``python -m
-#: datasets.synthetic --seed 1 --homes 2400 --width 256``. ``python -m benchmarks.zind``
+#: datasets.synthetic --seed 1 --homes 800 --width 512 --style real``. ``python -m benchmarks.zind``
 #: evaluates the test split of seed 0 (600 homes), another seed and so other homes, none of
 #: which the models saw.
 TRAIN_DATA: tuple[int, int, int] = _SHIPPED.data  # type: ignore[assignment]
+#: Render style of the training data (``recipes/cpu/00-data.toml``: ``"basic"``).
+TRAIN_STYLE: str = _SHIPPED.style or "basic"
 
 
 def trained_stage(recipe: Sequence[Step], stage: Stage | Soup) -> Stage:
@@ -293,31 +343,52 @@ def shipped_stages(recipe: Sequence[Step]) -> dict[str, Stage | Soup]:
     return {step.kind: step for step in exported(recipe).values()}
 
 
-def training_data_ready(data: Path, train_data: tuple[int, ...] = TRAIN_DATA) -> bool:
+def training_data_ready(data: Path, train_data: tuple[int, ...] = TRAIN_DATA, style: str = TRAIN_STYLE) -> bool:
     """Whether ``data`` holds the complete synthetic dataset ``(seed, homes, width[, partition_homes])``
-    of this generator."""
-    from graph_covis_pyg.synthetic import GENERATOR_VERSION, PARTITION_FILE, data_record
+    in render ``style`` (one of :data:`STYLES`) of this generator (its manifest records the
+    style's generator version, :data:`~graph_covis_pyg.synthetic.generate.STYLE_VERSIONS`)."""
+    from graph_covis_pyg.synthetic import MANIFEST_FILE, PARTITION_FILE, data_record
+    from graph_covis_pyg.synthetic.generate import STYLE_VERSIONS
 
     syn = data_record(data).get("synthetic")
     seed, homes, width, *partition = train_data
-    want = {"generator_version": GENERATOR_VERSION, "seed": seed, "homes": homes, "width": width,
+    want = {"generator_version": STYLE_VERSIONS[style], "seed": seed, "homes": homes, "width": width,
             "partition_homes": partition[0] if partition else None}
-    return (data / PARTITION_FILE).is_file() and syn is not None and "splits" not in syn and all(
-        syn.get(k) == v for k, v in want.items())
+    if not (data / PARTITION_FILE).is_file() or syn is None or "splits" in syn or any(
+            syn.get(k) != v for k, v in want.items()):
+        return False
+    manifest = json.loads((data / MANIFEST_FILE).read_text())  # data_record read it
+    return manifest.get("style", "basic") == style
 
 
-def _ensure_data(folder: Path, data: tuple[int, ...], log: Callable[[str], None]) -> None:
+def _ensure_data(folder: Path, data: tuple[int, ...], log: Callable[[str], None], style: str = TRAIN_STYLE) -> None:
     from graph_covis_pyg.synthetic import generate_dataset
 
     seed, homes, width, *partition = data
-    if training_data_ready(folder, data):
+    if training_data_ready(folder, data, style):
         log(f"training data: reusing {folder}")
         return
     more = f", val/test of the first {partition[0]}" if partition else ""
-    log(f"training data: {homes} synthetic homes, seed {seed}, width {width}{more} -> {folder}")
+    log(f"training data: {homes} synthetic homes, seed {seed}, width {width}, style {style}{more} -> {folder}")
     # the homes do not depend on the worker count, so use every core
     generate_dataset(folder, homes=homes, seed=seed, width=width, workers=os.cpu_count() or 1, overwrite=True,
-                     partition_homes=partition[0] if partition else None)
+                     partition_homes=partition[0] if partition else None, style=style)
+
+
+def stage_argv(stage: Stage, data: Path, runs: Path, extra: Sequence[str] = (),
+               feature_cache: str | os.PathLike | None = None) -> list[str]:
+    """The ``graph-covis`` arguments :func:`retrain` runs ``stage`` with: :meth:`Stage.argv` and,
+    when the resolved model has a frozen trunk (``model.feature.freeze_trunk``) and the stage
+    and ``extra`` set no ``train.feature_cache``, ``--set train.feature_cache=<feature_cache>``
+    (none without ``feature_cache``)."""
+    from graph_covis_pyg.cli import parse_train_config
+
+    argv = stage.argv(data, runs, extra)
+    if feature_cache is not None:
+        cfg = parse_train_config(argv)
+        if cfg.model_config().feature.freeze_trunk and not cfg.feature_cache:
+            argv += ["--set", f"train.feature_cache={Path(feature_cache)}"]
+    return argv
 
 
 def finished(run: Path, epochs: int) -> bool:
@@ -337,7 +408,9 @@ def retrain(
     *,
     recipe: Sequence[Step] | Recipe | str | os.PathLike = RECIPE,
     train_data: tuple[int, int, int] | None = None,
+    style: str | None = None,
     extra: Sequence[str] = (),
+    feature_cache: str | os.PathLike | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, Path]:
     """Generate the training data, run every step of ``recipe`` and export its checkpoints.
@@ -352,7 +425,11 @@ def retrain(
         recipe: the steps, a :class:`Recipe` or a recipe folder (default: :data:`RECIPE`).
         train_data: ``(seed, homes, width)`` of the synthetic training data (default: the
             recipe's data file, else :data:`TRAIN_DATA`).
+        style: its render style, one of :data:`STYLES` (default: the recipe's data file's, else
+            :data:`TRAIN_STYLE`).
         extra: flags appended to every ``graph-covis train`` call (tests: tiny runs).
+        feature_cache: trunk feature cache of the stages with a frozen trunk
+            (:func:`stage_argv`; default: ``feature-cache`` beside ``runs_dir``).
 
     Returns:
         ``{kind: exported checkpoint path}``.
@@ -367,9 +444,14 @@ def retrain(
         recipe = load_recipe(recipe)
     if isinstance(recipe, Recipe):
         train_data = train_data or recipe.data
+        style = style or recipe.style
         recipe = recipe.steps
     train_data = train_data or TRAIN_DATA
+    style = style or TRAIN_STYLE
+    if style not in STYLES:
+        raise ValueError(f"style: expected one of {', '.join(map(repr, STYLES))}, got {style!r}")
     data_dir, runs, out = Path(data_dir), Path(runs_dir), Path(checkpoint_dir)
+    feature_cache = Path(feature_cache) if feature_cache is not None else runs.parent / FEATURE_CACHE_DIR
     runs.mkdir(parents=True, exist_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     done: dict[str, Path] = {}
@@ -378,17 +460,17 @@ def retrain(
             continue
         stage_train_data = stage_data(step, train_data)
         data = data_folder(data_dir, stage_train_data, train_data)
-        _ensure_data(data, stage_train_data, log)
+        _ensure_data(data, stage_train_data, log, style)
         if isinstance(step, Soup):
             _make_soup(step, data, runs, log)
         else:
-            _train_stage(step, data, runs, extra, log)
+            _train_stage(step, data, runs, extra, feature_cache, log)
     for stem, step in exported(recipe).items():
         stage_train_data = stage_data(step, train_data)
         best, target = runs / step.run_name / "best.pt", out / f"{stem}.pt"
         argv = ["export", str(best), "--out", str(target), "--data",
                 str(data_folder(data_dir, stage_train_data, train_data)),
-                "--synthetic", ",".join(map(str, stage_train_data))]
+                "--synthetic", ",".join(map(str, stage_train_data)), "--style", style]
         rc = graph_covis(argv)
         if rc != 0:
             raise RuntimeError(f"retrain: exporting {best} exited with {rc}")
@@ -396,12 +478,13 @@ def retrain(
     return done
 
 
-def _train_stage(stage: Stage, data: Path, runs: Path, extra: Sequence[str], log: Callable[[str], None]) -> None:
+def _train_stage(stage: Stage, data: Path, runs: Path, extra: Sequence[str], feature_cache: Path,
+                 log: Callable[[str], None]) -> None:
     """Train ``stage`` unless its run is finished; an interrupted run resumes."""
     from graph_covis_pyg.cli import main as graph_covis
     from graph_covis_pyg.cli import parse_train_config
 
-    run, argv = runs / stage.run_name, stage.argv(data, runs, extra)
+    run, argv = runs / stage.run_name, stage_argv(stage, data, runs, extra, feature_cache)
     if finished(run, parse_train_config(argv).epochs):
         log(f"{stage.kind}: {run} is finished, kept")
         return
@@ -431,14 +514,16 @@ def _make_soup(stage: Soup, data: Path, runs: Path, log: Callable[[str], None]) 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m benchmarks.retrain [RECIPE_DIR] [--dir DIR]``: run a recipe folder (default:
-    :data:`RECIPE_DIR`) without the benchmark; ``DIR`` gets ``data/``, ``runs/`` and ``checkpoints/``."""
+    :data:`RECIPE_DIR`) without the benchmark; ``DIR`` gets ``data/``, ``runs/``, ``feature-cache/``
+    and ``checkpoints/``."""
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m benchmarks.retrain", description="Run a recipe folder's steps (training data, "
                                 "`graph-covis train` stages, soups, export) without the benchmark; each step resumes.")
     p.add_argument("recipe", nargs="?", type=Path, default=RECIPE_DIR, help="recipe folder (default: recipes/cpu)")
     p.add_argument("--dir", type=Path, default=Path(__file__).resolve().parent / "retrain",
-                   help="training data, run folders and the exported checkpoints/ (default: benchmarks/retrain)")
+                   help="training data, run folders, the trunk feature cache and the exported checkpoints/ "
+                        "(default: benchmarks/retrain)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
     try:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from . import __version__
 from ._warnings import quiet_upstream_warnings
+from .config import PRESETS
 from .errors import GraphCovisError, UsageError
 
 __all__ = ["UsageError", "build_parser", "int_at_least", "main", "positive_int", "parse_train_config",
@@ -63,7 +64,7 @@ def _train_parser(sub) -> None:
     p.add_argument("kind", choices=["covispose", "graphcovis"])
     p.add_argument("--data", help="ZInD or synthetic root (tours + zind_partition.json); required to train")
     p.add_argument("--out", help="run folder (last.pt, best.pt, metrics.csv, tb/); required to train")
-    p.add_argument("--preset", choices=["cpu", "paper", "lite0"], help="model preset (default: the config file's, else cpu)")
+    p.add_argument("--preset", choices=list(PRESETS), help="model preset (default: the config file's, else cpu)")
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
     p.add_argument("--init-from", default="",
                    help="Graph-CoVis: checkpoint to start from: CoVisPose (the pairwise parts) "
@@ -294,14 +295,21 @@ def _export_parser(sub) -> None:
                         "--width WIDTH [--partition-homes PARTITION_HOMES]`, with the generator version of --data's "
                         "manifest where it has one (which must agree) and the current one otherwise (default: the "
                         "checkpoint's own record, else --data's manifest)")
+    p.add_argument("--style", choices=["basic", "real"],
+                   help="with --synthetic: the data's render style (`python -m datasets.synthetic --style`), recorded "
+                        "with the style's generator version; --data's manifest must agree (default: the manifest's "
+                        "style where there is one, else basic)")
 
 
 def _run_export(args) -> int:
     from .training.export import export_checkpoint
 
     data = None
+    if args.style is not None and not args.synthetic:
+        raise UsageError("--style says the render style of the --synthetic data; give --synthetic too")
     if args.synthetic:
-        from .synthetic import GENERATOR_VERSION, MANIFEST_FILE, data_record
+        from .synthetic import MANIFEST_FILE, data_record
+        from .synthetic.generate import STYLE_VERSIONS
 
         spec = ",".join(map(str, args.synthetic))
         keys = ("seed", "homes", "width", "partition_homes")
@@ -310,15 +318,21 @@ def _run_export(args) -> int:
             del syn["partition_homes"]  # every home partitioned: what the generator writes too
         # The version is the data's own (its manifest) where --data is this data, so that data an
         # earlier generator wrote is not recorded as the current generator's output.
-        version = GENERATOR_VERSION
+        style = args.style or "basic"
+        version = STYLE_VERSIONS[style]
         written = data_record(args.data).get("synthetic")
         if written is not None:
+            written_style = json.loads((Path(args.data) / MANIFEST_FILE).read_text()).get("style", "basic")
+            style = args.style or written_style
             differ = [f"{k} {written.get(k, 'not recorded')}" for k in keys if written.get(k) != syn.get(k)]
+            if style != written_style:
+                differ.append(f"style {written_style}")
             if differ:
-                raise UsageError(f"--synthetic {spec}: {Path(args.data) / MANIFEST_FILE} records "
-                                 f"{', '.join(differ)}; leave out --synthetic to record the manifest's values")
+                raise UsageError(f"--synthetic {spec}{f' --style {args.style}' if args.style else ''}: "
+                                 f"{Path(args.data) / MANIFEST_FILE} records {', '.join(differ)}; leave out "
+                                 "--synthetic to record the manifest's values")
             version = written.get("generator_version")
-        data = {"synthetic": {**syn, "generator_version": version}}
+        data = {"synthetic": {**syn, "generator_version": version, **({"style": style} if style != "basic" else {})}}
     meta = export_checkpoint(args.checkpoint, args.out, data_root=args.data, dtype=args.dtype, data=data)
     v = meta["val_metrics"]
     print(f"wrote {args.out} ({meta['size_bytes'] / 2**20:.1f} MiB) and its .json: val pos "
@@ -332,7 +346,7 @@ def _revalidate_parser(sub) -> None:
                                    "(after the synthetic generator's output changed); the weights stay.")
     p.add_argument("checkpoint", help="e.g. graph_covis_pyg/weights/graphcovis_cpu.pt (its .json is updated)")
     p.add_argument("--data", required=True, help="data root whose val split is evaluated, e.g. `python -m "
-                                                 "datasets.synthetic --seed 1 --homes 2400 --width 256 --splits val --out DIR`")
+                                                 "datasets.synthetic --seed 1 --homes 800 --width 512 --style real --splits val --out DIR`")
 
 
 def _run_revalidate(args) -> int:

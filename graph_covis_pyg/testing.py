@@ -11,7 +11,8 @@ from typing import Any
 #: 32×64 input, W = 16 columns, d_model 32, one layer everywhere.
 TINY_MODEL: dict[str, Any] = {
     "feature": {"backbone": "resnet18", "last_stage": "layer2", "image_height": 32, "num_columns": 16,
-                "compress_channels": 16, "d_model": 32, "nhead": 2, "num_layers": 1, "dim_feedforward": 64},
+                "compress_channels": 16, "d_model": 32, "nhead": 2, "num_layers": 1, "dim_feedforward": 64,
+                "first_stage": "layer1", "pretrained": False, "freeze_trunk": False},
     "num_layers": 1, "nhead": 2, "dim_feedforward": 64, "pose_hidden": 32,
 }
 

@@ -43,7 +43,7 @@ def export_checkpoint(
         data_root: the data the run was validated on (its val split is re-evaluated).
         dtype: storage precision of the floating-point weights.
         data: how to regenerate the training data (e.g. the synthetic generator's seed, homes,
-            width and version), recorded in the metadata and the exported file (default: the
+            width, version and, where not ``"basic"``, render style), recorded in the metadata and the exported file (default: the
             checkpoint's own ``data`` record, else :func:`~graph_covis_pyg.synthetic.data_record`
             of ``data_root``).
 

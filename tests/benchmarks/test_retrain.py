@@ -14,6 +14,7 @@ if str(REPO) not in sys.path:  # benchmarks/ is a repo-root folder, not an insta
 from benchmarks import retrain as rt  # noqa: E402
 from benchmarks import zind  # noqa: E402
 from graph_covis_pyg.cli import parse_train_config  # noqa: E402
+from graph_covis_pyg.models.config import CoVisPoseConfig  # noqa: E402
 from graph_covis_pyg.training import TrainConfig  # noqa: E402
 from graph_covis_pyg.training.checkpoint import file_sha256  # noqa: E402
 from graph_covis_pyg.training.soup import soup_finished  # noqa: E402
@@ -211,6 +212,10 @@ def test_training_data_ready_checks_the_manifest(tmp_path):
     assert rt.training_data_ready(more, (5, 4, 64, 3))
     assert not rt.training_data_ready(more, (5, 4, 64))  # another partition
     assert not rt.training_data_ready(root, (5, 3, 64, 2))
+    assert not rt.training_data_ready(root, (5, 3, 64), "real")  # the same homes, other pixels
+    real = generate_dataset(tmp_path / "r", homes=3, seed=5, width=64, progress=False, style="real")
+    assert rt.training_data_ready(real, (5, 3, 64), "real")
+    assert not rt.training_data_ready(real, (5, 3, 64), "basic")
 
 
 def test_a_stage_with_more_homes_keeps_the_val_and_test_homes_in_its_own_folder():
@@ -273,3 +278,52 @@ def test_a_soup_stage_averages_its_ingredients_and_is_remade_when_one_changes(tm
     rt.retrain(tmp_path / "data", runs, tmp_path / "ck", recipe=recipe, train_data=base,
                extra=[*extra, "--epochs", "2"], log=logs.append)
     assert soup_finished(runs / "cp-soup", recipe[2].sources(runs)) and soup.stat().st_mtime_ns != made
+
+
+def test_the_data_file_gives_the_style_and_a_bad_style_is_refused(tmp_path):
+    assert rt.TRAIN_STYLE == "basic" == zind.DEFAULT_STYLE  # recipes/cpu/00-data.toml names none
+    (tmp_path / "00-data.toml").write_text('[data]\nseed = 1\nhomes = 10\nwidth = 64\nstyle = "real"\n')
+    (tmp_path / "10-a.toml").write_text('[train]\nkind = "covispose"\n')
+    assert rt.load_recipe(tmp_path).style == "real"
+    (tmp_path / "00-data.toml").write_text('[data]\nseed = 1\nhomes = 10\nwidth = 64\nstyle = "fancy"\n')
+    with pytest.raises(ValueError, match="data.style"):
+        rt.load_recipe(tmp_path)
+
+
+def test_lite0_recipe_trains_the_frozen_trunk_from_cached_features_on_real_style_homes():
+    recipe = rt.load_recipe(REPO / "recipes" / "lite0")
+    assert (recipe.data, recipe.style) == ((1, 800, 512), "real")
+    stages = [s for s in recipe.steps if isinstance(s, rt.Stage)]
+    assert [s.kind for s in stages] == ["covispose", "graphcovis"] and stages[1].init_from == "covispose"
+    assert set(rt.exported(recipe.steps)) == {"covispose_lite0", "graphcovis_lite0"}
+    for stage in stages:
+        argv = rt.stage_argv(stage, Path("/data"), Path("/runs"), feature_cache=Path("/retrain/feature-cache"))
+        cfg = parse_train_config(argv)
+        assert cfg.feature_cache == "/retrain/feature-cache" and cfg.feature_variants == 1
+        assert cfg.model_config().feature == CoVisPoseConfig.preset("lite0").feature  # frozen ImageNet trunk
+    assert (parse_train_config(stages[0].argv(Path("/d"), Path("/r"))).epochs,
+            parse_train_config(stages[1].argv(Path("/d"), Path("/r"))).epochs) == (120, 36)
+
+
+def test_stages_with_a_frozen_trunk_get_the_feature_cache(tmp_path):
+    """retrain trains a stage whose model has a frozen trunk from cached trunk features in the
+    folder beside its runs (the stage files name no folder); a trained trunk gets none, and a
+    feature cache that the flags already set is kept."""
+    from graph_covis_pyg.testing import TINY_LITE0_MODEL, TINY_MODEL
+
+    def config(model: dict) -> str:
+        path = tmp_path / f"{len(list(tmp_path.glob('*.json')))}.json"
+        path.write_text(json.dumps({"model_overrides": model, "bf16": False, "channels_last": False}))
+        return str(path)
+
+    schedule = ["--epochs", "1", "--epoch-size", "8", "--batch-size", "4", "--max-steps-per-epoch", "2",
+                "--val-groups", "2", "--warmup-steps", "1", "--no-progress"]
+    cp = rt.Stage("covispose")
+    assert "--set" not in rt.stage_argv(cp, Path("/d"), Path("/r"), ["--config", config(TINY_MODEL)], tmp_path / "fc")
+    mine = ["--config", config(TINY_LITE0_MODEL), "--set", "train.feature_cache=/mine"]
+    assert parse_train_config(rt.stage_argv(cp, Path("/d"), Path("/r"), mine, tmp_path / "fc")).feature_cache == "/mine"
+    out = rt.retrain(tmp_path / "data", tmp_path / "rt" / "runs", tmp_path / "ck", recipe=(cp,), train_data=(3, 10, 64),
+                     style="basic", extra=["--config", config(TINY_LITE0_MODEL), *schedule], log=lambda _: None)
+    cache = tmp_path / "rt" / "feature-cache"
+    assert json.loads(out["covispose"].with_suffix(".json").read_text())["train_config"]["feature_cache"] == str(cache)
+    assert any(p.is_file() for p in cache.rglob("*"))

@@ -137,6 +137,44 @@ def test_export_synthetic_flag_keeps_the_data_s_own_generator_version(tiny_root,
     assert recorded("--synthetic", "0,10,64") == {**expected, "generator_version": GENERATOR_VERSION}
 
 
+def test_export_synthetic_flag_records_the_render_style(tiny_root, tiny_config, tmp_path, capsys):
+    """``--synthetic`` on real-style data records its style and generator version (from the
+    manifest, or ``--style`` without one); a ``--style`` the manifest contradicts is refused."""
+    import shutil
+
+    from graph_covis_pyg.cli import main
+    from graph_covis_pyg.synthetic import MANIFEST_FILE
+    from graph_covis_pyg.synthetic.generate import GENERATOR_VERSION_REAL
+
+    best = train(tiny_config("covispose", epochs=1), tiny_root, tmp_path / "run", progress=False)
+    real = tmp_path / "real"
+    shutil.copytree(tiny_root, real)
+    manifest = json.loads((real / MANIFEST_FILE).read_text())
+    (real / MANIFEST_FILE).write_text(json.dumps({**manifest, "generator_version": GENERATOR_VERSION_REAL,
+                                                  "style": "real"}))
+    shipped = tmp_path / "ship" / "covispose_cpu.pt"
+
+    def export(*flags: str) -> int:
+        return main(["export", str(best), "--out", str(shipped), "--data", str(real), *flags])
+
+    def recorded() -> dict:
+        return json.loads(shipped.with_suffix(".json").read_text())["data"]["synthetic"]
+
+    expected = {"seed": 0, "homes": 10, "width": 64, "generator_version": GENERATOR_VERSION_REAL, "style": "real"}
+    for flags in (("--synthetic", "0,10,64"), ("--synthetic", "0,10,64", "--style", "real")):
+        assert export(*flags) == 0 and recorded() == expected
+    capsys.readouterr()
+    assert export("--synthetic", "0,10,64", "--style", "basic") == 2
+    assert "style real" in capsys.readouterr().err
+    assert export("--style", "real") == 2  # says what --synthetic data is: needs it
+    assert "--synthetic" in capsys.readouterr().err
+    # without a manifest, --style is the record; the basic style records no style, as the generator
+    (real / MANIFEST_FILE).unlink()
+    assert export("--synthetic", "0,10,64", "--style", "real") == 0 and recorded() == expected
+    assert export("--synthetic", "0,10,64") == 0
+    assert recorded() == {"seed": 0, "homes": 10, "width": 64, "generator_version": GENERATOR_VERSION}
+
+
 def test_export_keeps_the_lineage_so_a_run_from_the_shipped_file_knows_every_stage(tiny_root, tiny_config, tmp_path):
     cp = train(tiny_config("covispose", epochs=1), tiny_root, tmp_path / "cp", progress=False)
     g1 = train(tiny_config("graphcovis", init_from=str(cp), epochs=1), tiny_root, tmp_path / "g1", progress=False)

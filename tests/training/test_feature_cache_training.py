@@ -178,7 +178,7 @@ def test_lite0_preset():
         cfg, cpu = cls.preset("lite0"), cls.preset("cpu")
         f = cfg.feature
         assert (f.backbone, f.first_stage, f.last_stage, f.image_height, f.num_columns, f.d_model) == (
-            "efficientnet_lite0", "layer2", "layer3", 128, 64, 128)
+            "efficientnet_lite0", "layer2", "layer3", 128, 32, 128)
         assert f.pretrained and f.freeze_trunk
         assert cfg.loss == cpu.loss and cfg.num_layers == cpu.num_layers and cfg.pose_hidden == cpu.pose_hidden
     assert FeatureConfig.preset("cpu") == FeatureConfig()  # the default stays the ResNet-18 one
