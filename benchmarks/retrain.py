@@ -48,10 +48,12 @@ soup: 20 seconds).
 frozen ImageNet EfficientNet-Lite0 trunk) on ``python -m datasets.synthetic --seed 1 --homes 800
 --width 512 --style real``; ``graph-covis train covispose`` (120 epochs from cached trunk
 features, one feature variant), ``graph-covis train graphcovis --init-from`` its ``best.pt`` (36
-epochs of 512 groups, the copied pairwise parts at a tenth of the learning rate) and the export
-of both as ``covispose_lite0`` / ``graphcovis_lite0``. With one training thread, bf16, the other
+epochs of 512 groups, the copied pairwise parts at a tenth of the learning rate), 24 more
+Graph-CoVis epochs from its ``best.pt`` (``30-graphcovis-more.toml``) and the export of the
+first and last as ``covispose_lite0`` / ``graphcovis_lite0``. With one training thread, bf16, the other
 core busy and the trunk features cached (their one pass: about 7 minutes), the CoVisPose stage
-took 0.64 CPU-hours (42 wall-minutes) and the Graph-CoVis stage about 45 seconds per epoch.
+took 0.64 CPU-hours (42 wall-minutes) and the two Graph-CoVis stages about 45 and 30 seconds
+per epoch (26 and 16 wall-minutes).
 
 Every stage resumes: a run folder whose ``last.pt`` has all the stage's epochs is kept, one
 with an earlier ``last.pt`` continues with ``--resume``, so an interrupted ``--retrain`` picks up where it

@@ -761,7 +761,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--checkpoint-dir", type=Path, default=DEFAULT_CHECKPOINT_DIR,
                    help="folder with covispose_<preset>.pt and graphcovis_<preset>.pt (default: the shipped weights, "
                         "graph_covis_pyg/weights)")
-    p.add_argument("--preset", choices=("cpu", "paper"), default="cpu", help="model preset of the checkpoints (default: cpu)")
+    p.add_argument("--preset", choices=("cpu", "paper", "lite0"), default="cpu", help="model preset of the checkpoints, files <kind>_<preset>.pt (default: cpu, the shipped ones)")
     p.add_argument("--groups-per-size", type=positive_int, metavar="N",
                    help=f"groups of each size (default: {DEFAULT_GROUPS_PER_SIZE}; --smoke: {SMOKE_GROUPS_PER_SIZE})")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED,

@@ -294,15 +294,16 @@ def test_lite0_recipe_trains_the_frozen_trunk_from_cached_features_on_real_style
     recipe = rt.load_recipe(REPO / "recipes" / "lite0")
     assert (recipe.data, recipe.style) == ((1, 800, 512), "real")
     stages = [s for s in recipe.steps if isinstance(s, rt.Stage)]
-    assert [s.kind for s in stages] == ["covispose", "graphcovis"] and stages[1].init_from == "covispose"
+    assert [s.kind for s in stages] == ["covispose", "graphcovis", "graphcovis"]
+    assert [s.init_from for s in stages] == ["", "covispose", "graphcovis"]
     assert set(rt.exported(recipe.steps)) == {"covispose_lite0", "graphcovis_lite0"}
     for stage in stages:
         argv = rt.stage_argv(stage, Path("/data"), Path("/runs"), feature_cache=Path("/retrain/feature-cache"))
         cfg = parse_train_config(argv)
         assert cfg.feature_cache == "/retrain/feature-cache" and cfg.feature_variants == 1
         assert cfg.model_config().feature == CoVisPoseConfig.preset("lite0").feature  # frozen ImageNet trunk
-    assert (parse_train_config(stages[0].argv(Path("/d"), Path("/r"))).epochs,
-            parse_train_config(stages[1].argv(Path("/d"), Path("/r"))).epochs) == (120, 36)
+    assert [parse_train_config(s.argv(Path("/d"), Path("/r"))).epochs for s in stages] == [120, 36, 24]
+    assert rt.exported(recipe.steps)["graphcovis_lite0"] is stages[2]
 
 
 def test_stages_with_a_frozen_trunk_get_the_feature_cache(tmp_path):
