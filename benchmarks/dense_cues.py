@@ -80,11 +80,10 @@ def _retrieval(psi_a: torch.Tensor, psi_b: torch.Tensor, covis: torch.Tensor, co
 @torch.inference_mode()
 def dense_cues(checkpoint: str | Path, root: Path, pairs: int = 60, seed: int = 0, split: str = "test") -> dict[str, Any]:
     """The dense cues of one checkpoint on ``pairs`` co-visible pairs under ``root`` (see module doc)."""
-    from graph_covis_pyg.data.groups import GroupDataset  # noqa: F401  (dataset type)
     from graph_covis_pyg.geometry.frames import vec4_to_pose, wrap_angle
     from graph_covis_pyg.models.checkpoint import load_checkpoint, load_model
     from graph_covis_pyg.models.covispose import CoVisPose
-    from graph_covis_pyg.training.evaluate import batch_forward
+    from graph_covis_pyg.training.evaluate import _first_edges, batch_forward
     from torch_geometric.loader import DataLoader
 
     ckpt = load_checkpoint(checkpoint)
@@ -97,8 +96,7 @@ def dense_cues(checkpoint: str | Path, root: Path, pairs: int = 60, seed: int = 
         pred = batch_forward(model, data)
         psi = model.features.forward_data(data)  # [N, W, D]
         w = data.covis.shape[-1]
-        counts = torch.bincount(data.batch[data.edge_index[0]], minlength=data.num_graphs)
-        first_edge = torch.cumsum(counts, 0) - counts
+        first_edge = _first_edges(data)
         first = data.ptr[:-1]
         for g in range(data.num_graphs):
             e, i = int(first_edge[g]), int(first[g])
@@ -172,7 +170,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.pairs < 1:
         p.error("--pairs: must be >= 1")
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     rows = []
     for spec in args.checkpoints:
         label, _, path = spec.rpartition("=")

@@ -298,19 +298,8 @@ def pose_graph_optimization(
         anchor = origin if origin in comp else min(comp)
         graph.add(gtsam.PriorFactorPose2(anchor, _pose2(init[anchor]), prior_noise))
 
-    values = gtsam.Values()
-    for k in range(pred.n):
-        values.insert(k, _pose2(init[k]))
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(LM_MAX_ITERATIONS)
-    params.setRelativeErrorTol(LM_RELATIVE_ERROR_TOL)
-    result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-
-    world = np.array([[p.x(), p.y(), p.theta()] for p in (result.atPose2(k) for k in range(pred.n))])
-    poses = se2_compose(se2_inverse(world[origin]), world)
-    poses[origin] = 0.0  # exact, not 1e-17
-    poses[:, 2] = wrap_angle(poses[:, 2])
-    return poses
+    world, _ = _solve(graph, init)
+    return _in_origin_frame(world, origin)
 
 
 # ----------------------------------------------------------------------------
@@ -423,7 +412,9 @@ def _kept(edges: list[MatchEdge], n: int, min_inliers: int) -> list[MatchEdge]:
     return out
 
 
-def _solve(graph, init: np.ndarray):
+def _solve(graph, init: np.ndarray) -> tuple[np.ndarray, float]:
+    """Levenberg–Marquardt (SPEC §5 settings) on ``graph`` from ``init [N, 3]``: the world poses
+    ``[N, 3]`` and the final graph error."""
     import gtsam
 
     values = gtsam.Values()
@@ -438,8 +429,9 @@ def _solve(graph, init: np.ndarray):
 
 
 def _in_origin_frame(world: np.ndarray, origin: int) -> np.ndarray:
+    """``origin_T_k = inverse(X_origin) ∘ X_k`` of world poses ``[N, 3]``, yaw in ``(-pi, pi]``."""
     poses = se2_compose(se2_inverse(world[origin]), world)
-    poses[origin] = 0.0
+    poses[origin] = 0.0  # exact, not 1e-17
     poses[:, 2] = wrap_angle(poses[:, 2])
     return poses
 
