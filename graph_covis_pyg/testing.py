@@ -4,8 +4,35 @@ from __future__ import annotations
 
 import copy
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+@dataclass
+class StubRoom:
+    """A hand-made room for the label geometry (:class:`~graph_covis_pyg.geometry.labels.SpaceLike`):
+    ``walls [M, 2]`` polygon and ``occluders`` (``[K, 2]`` polygons), metres, world frame."""
+
+    walls: np.ndarray
+    occluders: list[np.ndarray] = field(default_factory=list)
+
+
+@dataclass
+class StubPano:
+    """A hand-placed camera (:class:`~graph_covis_pyg.geometry.labels.PanoLike`): ``xy [2]``
+    (metres, world), ``yaw`` (radians), ``camera_height`` (metres)."""
+
+    xy: np.ndarray
+    yaw: float
+    camera_height: float = 1.5
+
+    @property
+    def pose(self) -> np.ndarray:
+        """``[3]`` world pose (x m, y m, yaw rad)."""
+        return np.array([self.xy[0], self.xy[1], self.yaw])
+
 
 #: Model config overrides (``from_dict``-able for CoVisPose and Graph-CoVis) of a tiny model:
 #: 32×64 input, W = 16 columns, d_model 32, one layer everywhere.

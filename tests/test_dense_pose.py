@@ -3,7 +3,6 @@ sample tour's ground truth): exact on exact labels, robust to corrupted columns,
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -13,25 +12,10 @@ import torch
 from graph_covis_pyg.dense_pose import DensePose, dense_pose, dense_pose_from_outputs
 from graph_covis_pyg.geometry import frames as F
 from graph_covis_pyg.geometry.labels import pair_labels, pair_score_matrix
+from graph_covis_pyg.testing import StubPano as Cam
+from graph_covis_pyg.testing import StubRoom as Room
 
 SAMPLE = Path(__file__).resolve().parents[1] / "../shared/zind_sample/000"
-
-
-@dataclass
-class Room:
-    walls: np.ndarray
-    occluders: list[np.ndarray] = field(default_factory=list)
-
-
-@dataclass
-class Cam:
-    xy: np.ndarray
-    yaw: float
-    camera_height: float = 1.5
-
-    @property
-    def pose(self) -> np.ndarray:
-        return np.array([self.xy[0], self.xy[1], self.yaw])
 
 
 L_ROOM = Room(np.array([[0.0, 0.0], [6.0, 0.0], [6.0, 3.0], [3.0, 3.0], [3.0, 6.0], [0.0, 6.0]]))

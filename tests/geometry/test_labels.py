@@ -1,8 +1,6 @@
 """Dense pair labels (SPEC §2) on hand-made rooms with hand-computed answers."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 import pytest
 
@@ -19,19 +17,8 @@ from graph_covis_pyg.geometry.labels import (
     pair_score_matrix,
 )
 from graph_covis_pyg.geometry.raycast import cast_rays, polygon_segments
-
-
-@dataclass
-class Room:
-    walls: np.ndarray
-    occluders: list[np.ndarray] = field(default_factory=list)
-
-
-@dataclass
-class Cam:
-    xy: np.ndarray
-    yaw: float
-    camera_height: float = 1.5
+from graph_covis_pyg.testing import StubPano as Cam
+from graph_covis_pyg.testing import StubRoom as Room
 
 
 def cam(x: float, y: float, yaw: float, h: float = 1.5) -> Cam:
