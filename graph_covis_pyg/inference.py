@@ -16,20 +16,16 @@ import torch
 from torch import Tensor
 from torch_geometric.data import Batch, Data
 
-from .baselines import (
-    MATCH_MIN_INLIERS,
-    MatchEdge,
-    PairPredictions,
-    greedy_spanning_tree,
-    hybrid_pose_graph,
-    match_pose_graph,
-    pose_graph_optimization,
-)
 from .data.groups import complete_edge_index
 from .geometry.alignment import align_poses
-from .geometry.frames import se2_compose, se2_inverse, vec4_to_pose
+from .geometry.frames import vec4_to_pose
 from .models.covispose import CoVisPose
 from .models.graphcovis import GraphCoVis
+from .posegraph.matches import DEFAULT_PARAMS, HybridInfo, MatchGraphInfo, MatchGraphParams, hybrid_pose_graph, match_pose_graph
+from .posegraph.measurements import MatchEdge, PairPredictions
+from .posegraph.origin import in_origin_frame, select_origin
+from .posegraph.pgo import pose_graph_optimization
+from .posegraph.tree import greedy_spanning_tree
 
 __all__ = ["GroupPrediction", "predict_group", "covispose_pairs", "predict_baseline", "pair_covis_matrix",
            "origin_ranks", "select_origin", "average_hypotheses", "predict_matches", "predict_hybrid",
@@ -48,9 +44,9 @@ class GroupPrediction:
         hypotheses: Graph-CoVis only: ``[N, N, 3]``, row ``o`` = the poses predicted with
             panorama ``o`` as origin (before selection or averaging).
         method: ``"graphcovis"``, ``"greedy"``, ``"pgo"``, ``"matches"`` or ``"hybrid"``.
-        matching: ``"matches"`` and ``"hybrid"`` only: what the matches gave, e.g.
-            ``{"factors": [[i, j], ...], "contributed": bool, "connected": [...]}``
-            (:func:`predict_matches`, :func:`predict_hybrid`).
+        matching: ``"matches"`` and ``"hybrid"`` only: what the matches gave
+            (:class:`~graph_covis_pyg.posegraph.MatchGraphInfo` from :func:`predict_matches`,
+            :class:`~graph_covis_pyg.posegraph.HybridInfo` from :func:`predict_hybrid`).
     """
 
     poses: np.ndarray
@@ -59,7 +55,7 @@ class GroupPrediction:
     boundary: np.ndarray
     hypotheses: np.ndarray | None = None
     method: str = "graphcovis"
-    matching: dict | None = None
+    matching: MatchGraphInfo | HybridInfo | None = None
 
 
 def _as_images(images: Tensor | Sequence[np.ndarray]) -> Tensor:
@@ -174,8 +170,7 @@ def predict_group(
     e = ei.shape[1]
     # Edge features depend on edges only, so hypothesis 0's dense outputs serve all.
     covis = pair_covis_matrix(out["covis_logit"][:e], ei, n)
-    off = covis + np.diag(np.full(n, -np.inf))
-    origin = int(np.argmax(np.where(np.isfinite(off), off, 0.0).sum(1) / (n - 1)))
+    origin = select_origin(covis)
     boundary = _node_boundary(out["boundary"][:e], ei, n)
     return GroupPrediction(hyp[origin], origin, covis, boundary, hypotheses=hyp, method="graphcovis")
 
@@ -187,14 +182,6 @@ def origin_ranks(n: int, origin: int) -> Tensor:
     rank[origin] = 0
     rank[[i for i in range(n) if i != origin]] = torch.arange(1, n)
     return rank
-
-
-def select_origin(covis: np.ndarray) -> int:
-    """The origin rule: highest mean predicted co-visibility ``covis [N, N]`` to the others
-    (diagonal ignored; ties: the lowest index)."""
-    n = covis.shape[0]
-    off = covis + np.diag(np.full(n, -np.inf))
-    return int(np.argmax(np.where(np.isfinite(off), off, 0.0).sum(1) / (n - 1)))
 
 
 def average_hypotheses(hypotheses: np.ndarray, origin: int) -> np.ndarray:
@@ -221,9 +208,7 @@ def average_hypotheses(hypotheses: np.ndarray, origin: int) -> np.ndarray:
     moved = np.stack([align_poses(h, hyp[origin]) for h in hyp])
     mean = np.concatenate([moved[..., :2].mean(0),
                            np.arctan2(np.sin(moved[..., 2]).mean(0), np.cos(moved[..., 2]).mean(0))[:, None]], -1)
-    poses = se2_compose(se2_inverse(mean[origin]), mean)
-    poses[origin] = 0.0
-    return poses
+    return in_origin_frame(mean, origin)
 
 
 def _predict_shared_edges(model: GraphCoVis, psi: Tensor, ei: Tensor, selected_only: bool) -> GroupPrediction:
@@ -299,60 +284,58 @@ def predict_baseline(
     pred, boundary = pairs if pairs is not None else covispose_pairs(model, images)
     covis = pred.pair_score()
     np.fill_diagonal(covis, 1.0)
-    n = covis.shape[0]
-    origin = int(np.argmax((covis.sum(1) - 1.0) / (n - 1)))
+    origin = select_origin(covis)
     poses, _ = greedy_spanning_tree(pred, origin=origin)
     if method == "pgo":
         poses = pose_graph_optimization(pred, origin=origin, init=poses)
     return GroupPrediction(poses, origin, covis, boundary, method=method)
 
 
-def match_score_matrix(n: int, edges: Sequence[MatchEdge], min_inliers: int = MATCH_MIN_INLIERS) -> np.ndarray:
+def match_score_matrix(n: int, edges: Sequence[MatchEdge], params: MatchGraphParams = DEFAULT_PARAMS) -> np.ndarray:
     """A co-visibility stand-in from feature matches, ``[N, N]`` in [0, 1]: ``k / (k + min_inliers)``
-    for a pair with ``k`` solver inliers (0.5 at the factor threshold), 0 for unmatched pairs,
-    1 on the diagonal."""
+    for a pair with ``k`` solver inliers and ``params.min_inliers`` (0.5 at the factor threshold),
+    0 for unmatched pairs, 1 on the diagonal."""
     out = np.eye(n)
     for e in edges:
-        v = e.num_inliers / (e.num_inliers + min_inliers)
+        v = e.num_inliers / (e.num_inliers + params.min_inliers)
         out[e.i, e.j] = out[e.j, e.i] = max(out[e.i, e.j], v)
     return out
 
 
 def predict_matches(n: int, edges: Sequence[MatchEdge], width: int = 256,
-                    min_inliers: int = MATCH_MIN_INLIERS) -> GroupPrediction:
+                    params: MatchGraphParams = DEFAULT_PARAMS) -> GroupPrediction:
     """Matches + PGO: poses of a group from feature-match relative poses alone
-    (:func:`~graph_covis_pyg.baselines.match_pose_graph`; the origin is the panorama with the most
+    (:func:`~graph_covis_pyg.posegraph.match_pose_graph`; the origin is the panorama with the most
     inliers). Panoramas no match connects to the origin are put at the origin's pose;
-    ``matching["connected"]`` says which are connected.
+    ``matching.connected`` says which are connected.
 
     Args:
         n: number of panoramas.
-        edges: :class:`~graph_covis_pyg.baselines.MatchEdge` per matched pair
+        edges: :class:`~graph_covis_pyg.posegraph.MatchEdge` per matched pair
             (:func:`graph_covis_pyg.matching.match_edges`).
         width: columns of the (empty, NaN) boundary array, for plotting (default: 256).
-        min_inliers: fewest inliers for a pair's factor.
+        params: the match pose graph's settings.
 
     Returns:
         :class:`GroupPrediction` with ``covis`` from :func:`match_score_matrix`.
     """
-    poses, info = match_pose_graph(n, list(edges), min_inliers=min_inliers)
-    info["contributed"] = bool(info["factors"])
-    return GroupPrediction(poses, info["origin"], match_score_matrix(n, edges, min_inliers),
+    poses, info = match_pose_graph(n, list(edges), params=params)
+    return GroupPrediction(poses, info.origin, match_score_matrix(n, edges, params),
                            np.full((n, width), np.nan), method="matches", matching=info)
 
 
 def predict_hybrid(graphcovis: GroupPrediction, edges: Sequence[MatchEdge],
-                   min_inliers: int = MATCH_MIN_INLIERS) -> GroupPrediction:
+                   params: MatchGraphParams = DEFAULT_PARAMS) -> GroupPrediction:
     """Hybrid: a Graph-CoVis prediction refined with feature matches
-    (:func:`~graph_covis_pyg.baselines.hybrid_pose_graph`), in the same origin's frame; the
-    Graph-CoVis poses unchanged where no pair has enough inliers (``matching["contributed"]``
+    (:func:`~graph_covis_pyg.posegraph.hybrid_pose_graph`), in the same origin's frame; the
+    Graph-CoVis poses unchanged where no pair has enough inliers (``matching.contributed``
     is then ``False``).
 
     Args:
         graphcovis: :func:`predict_group`'s prediction of the group.
-        edges: :class:`~graph_covis_pyg.baselines.MatchEdge` per matched pair.
-        min_inliers: fewest inliers for a match factor.
+        edges: :class:`~graph_covis_pyg.posegraph.MatchEdge` per matched pair.
+        params: the match pose graph's settings.
     """
-    poses, info = hybrid_pose_graph(graphcovis.poses, graphcovis.covis, graphcovis.origin, list(edges), min_inliers)
+    poses, info = hybrid_pose_graph(graphcovis.poses, graphcovis.covis, graphcovis.origin, list(edges), params)
     return GroupPrediction(poses, graphcovis.origin, graphcovis.covis, graphcovis.boundary,
                            hypotheses=None, method="hybrid", matching=info)

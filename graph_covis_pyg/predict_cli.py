@@ -37,6 +37,7 @@ from . import weights
 from .data.images import check_pano_image, load_pano
 from .errors import CheckpointError, UsageError, ZindFormatError
 from .io import TMP_SUFFIX, atomic_write_text, file_sha256
+from .methods import METHODS
 from .plotting import DEFAULT_CAMERA_HEIGHT
 
 if TYPE_CHECKING:
@@ -45,10 +46,6 @@ if TYPE_CHECKING:
 __all__ = ["METHODS", "SHIPPED_CHECKPOINTS", "CHECKPOINT_DIR_ENV", "shipped_checkpoint_dir",
            "shipped_checkpoint", "predict_files", "prediction_to_dict", "add_predict_parser", "run_predict"]
 
-# Method -> the checkpoint kind it needs (None: no model).
-METHODS = {"graphcovis": "graphcovis", "greedy": "covispose", "pgo": "covispose", "matches": None, "hybrid": "graphcovis"}
-# Methods that need feature matches (the optional [matching] extra).
-MATCHING_METHODS = ("matches", "hybrid")
 # Kind -> file name of the shipped `cpu`-preset weights.
 SHIPPED_CHECKPOINTS = weights.SHIPPED_CHECKPOINTS
 CHECKPOINT_DIR_ENV = "GRAPH_COVIS_CHECKPOINT_DIR"
@@ -86,7 +83,7 @@ def shipped_checkpoint(kind: str) -> Path:
 
 
 def _resolve_checkpoint(checkpoint: str | os.PathLike | None, method: str) -> Path | None:
-    kind = METHODS[method]
+    kind = METHODS[method].checkpoint
     if kind is None:
         if checkpoint is not None:
             raise UsageError(f"--method {method} uses no model; drop --checkpoint")
@@ -114,7 +111,7 @@ def _check_inputs(images: Sequence[str | os.PathLike], method: str, device: str)
         raise UsageError(f"--method {method!r}: choose from {', '.join(METHODS)}")
     if device not in DEVICES:
         raise UsageError(f"--device {device!r}: choose from {', '.join(DEVICES)}")
-    if method in MATCHING_METHODS:
+    if METHODS[method].needs_matches:
         from . import matching
 
         if not matching.available():
@@ -144,10 +141,11 @@ def _load_model(path: Path, method: str, device: str):
         ckpt = load_checkpoint(path)
     except CheckpointError as exc:
         raise UsageError(str(exc)) from exc
-    need, kind = METHODS[method], ckpt.get("kind")
+    need, kind = METHODS[method].checkpoint, ckpt.get("kind")
     if kind != need:
+        by_kind = {k: ", ".join(m.name for m in METHODS.values() if m.checkpoint == k) for k in SHIPPED_CHECKPOINTS}
         raise UsageError(f"{path}: a {kind!r} checkpoint; --method {method} needs a {need!r} checkpoint "
-                         "(graphcovis, hybrid: Graph-CoVis; greedy, pgo: CoVisPose)")
+                         f"({'; '.join(f'{names}: {k}' for k, names in by_kind.items())})")
     try:
         model = build_model(kind, ckpt["model_config"])
         model.load_state_dict(ckpt["model"])
@@ -206,49 +204,34 @@ def predict_files(
             raise UsageError(f"--knn applies to --method graphcovis only, not {method!r}")
         if knn < 1:
             raise UsageError(f"--knn {knn}: expected a positive number of partners per panorama")
+    spec = METHODS[method]
     ckpt_path = _resolve_checkpoint(checkpoint, method)
-    if method == "matches":
-        from .inference import predict_matches
+    models, imgs = {}, None
+    if spec.checkpoint is not None:
+        model = _load_model(ckpt_path, method, device)
+        cfg = model.cfg
+        if spec.checkpoint == "graphcovis" and knn is None and len(paths) > cfg.max_nodes:
+            raise UsageError(f"{ckpt_path}: this Graph-CoVis model takes groups of at most {cfg.max_nodes} "
+                             f"panoramas (GraphCoVisConfig.max_nodes), got {len(paths)}; "
+                             "--knn K runs larger groups on a k-nearest-neighbour edge set")
+        try:
+            imgs = np.stack([load_pano(p, cfg.feature.image_height) for p in paths])  # [N, 3, H, 2H] uint8
+        except ZindFormatError as exc:  # truncated data only shows when decoding
+            raise UsageError(str(exc)) from exc
+        models[spec.checkpoint] = model
+    from .methods import run_method
 
-        return predict_matches(len(paths), _match_edges(paths, device, camera_height)), None
-    model = _load_model(ckpt_path, method, device)
-    cfg = model.cfg
-    if method == "graphcovis" and knn is None and len(paths) > cfg.max_nodes:
-        raise UsageError(f"{ckpt_path}: this Graph-CoVis model takes groups of at most {cfg.max_nodes} "
-                         f"panoramas (GraphCoVisConfig.max_nodes), got {len(paths)}; "
-                         "--knn K runs larger groups on a k-nearest-neighbour edge set")
-    try:
-        imgs = np.stack([load_pano(p, cfg.feature.image_height) for p in paths])  # [N, 3, H, 2H] uint8
-    except ZindFormatError as exc:  # truncated data only shows when decoding
-        raise UsageError(str(exc)) from exc
-
-    import torch
-
-    from .inference import predict_baseline, predict_group
-
-    batch = torch.from_numpy(imgs)
-    if method == "graphcovis" and knn is not None:
-        from .sparse import predict_group_sparse
-
-        ranks = "exact" if len(paths) <= cfg.max_nodes else "shared"
-        pred = predict_group_sparse(model, batch, k=knn, first_pass="edges", ranks=ranks)
-    elif method == "graphcovis":
-        pred = predict_group(model, batch, origins=origins)
-    elif method == "hybrid":
-        from .inference import predict_hybrid
-
-        pred = predict_hybrid(predict_group(model, batch), _match_edges(paths, device, camera_height))
-    else:
-        pred = predict_baseline(model, batch, method=method)
+    pred = run_method(method, imgs, models, paths=paths, camera_heights=camera_height,
+                      matcher=_matcher(device) if spec.needs_matches else None, origins=origins, knn=knn)
     return pred, ckpt_path
 
 
-def _match_edges(paths: Sequence[Path], device: str, camera_height: float) -> list:
-    """Feature matches of every pair of ``paths`` (features cached per image,
-    :func:`graph_covis_pyg.matching.default_cache_dir`) and their relative poses."""
-    from .matching import Matcher, match_edges
+def _matcher(device: str) -> Any:
+    """The feature matcher of the methods with matches (features cached per image,
+    :func:`graph_covis_pyg.matching.default_cache_dir`)."""
+    from .matching import Matcher
 
-    return match_edges(Matcher(device=device).match_group(paths), camera_height)
+    return Matcher(device=device)
 
 
 def prediction_to_dict(
@@ -276,10 +259,10 @@ def prediction_to_dict(
         record["message_edges"] = np.asarray(edge_index).T.tolist()
     info = getattr(pred, "matching", None)
     if info is not None:
-        record["matching"] = {"match_factors": info.get("factors", []),
-                              "matching_contributed": bool(info.get("contributed"))}
-        if "connected" in info:
-            record["matching"]["connected"] = info["connected"]
+        record["matching"] = {"match_factors": [list(f) for f in info.factors],
+                              "matching_contributed": bool(info.contributed)}
+        if info.connected is not None:
+            record["matching"]["connected"] = list(info.connected)
     return record
 
 

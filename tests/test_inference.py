@@ -132,7 +132,7 @@ def test_baselines_from_covispose(models):
         p = predict_baseline(cp, imgs, method, pairs=pairs)
         assert p.poses.shape == (4, 3) and np.array_equal(p.poses[p.origin], np.zeros(3))
     # greedy chains the predicted relative poses: every tree edge is reproduced exactly
-    from graph_covis_pyg.baselines import greedy_spanning_tree
+    from graph_covis_pyg.posegraph import greedy_spanning_tree
 
     g = predict_baseline(cp, imgs, "greedy", pairs=pairs)
     _, tree = greedy_spanning_tree(pairs[0], origin=g.origin)

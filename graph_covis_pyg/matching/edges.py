@@ -1,6 +1,6 @@
 r"""Relative poses of matched pairs: :class:`~graph_covis_pyg.matching.match.PairMatches` to
-:class:`~graph_covis_pyg.baselines.MatchEdge`, the input of the match pose graphs
-(:func:`~graph_covis_pyg.baselines.match_pose_graph`, :func:`~graph_covis_pyg.baselines.hybrid_pose_graph`).
+:class:`~graph_covis_pyg.posegraph.MatchEdge`, the input of the match pose graphs
+(:func:`~graph_covis_pyg.posegraph.match_pose_graph`, :func:`~graph_covis_pyg.posegraph.hybrid_pose_graph`).
 
 Each pair's bearings go to the upright 2-DOF solver
 (:func:`graph_covis_pyg.geometry.upright.solve_upright_pose`: yaw about the vertical and the
@@ -10,19 +10,24 @@ from matched floor points at the known camera heights
 """
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+import dataclasses
+import os
+from typing import TYPE_CHECKING, Mapping, MutableMapping, Sequence
 
 import numpy as np
 
-from ..baselines import MatchEdge
+from ..posegraph.measurements import MatchEdge
 from .match import PairMatches
 
-__all__ = ["SOLVER_THRESHOLD_DEG", "SOLVER_MIN_INLIERS", "pair_edge", "match_edges"]
+if TYPE_CHECKING:
+    from .match import Matcher
+
+__all__ = ["SOLVER_THRESHOLD_DEG", "SOLVER_MIN_INLIERS", "pair_edge", "match_edges", "match_group_edges"]
 
 #: Inlier threshold of the solver on the angular epipolar error (degrees).
 SOLVER_THRESHOLD_DEG = 1.0
 #: Fewest inliers for the solver to return a pose at all (the pose graphs apply their own,
-#: higher threshold, :data:`~graph_covis_pyg.baselines.MATCH_MIN_INLIERS`).
+#: higher threshold, :attr:`~graph_covis_pyg.posegraph.MatchGraphParams.min_inliers`).
 SOLVER_MIN_INLIERS = 8
 
 
@@ -68,4 +73,47 @@ def match_edges(matches: Mapping[tuple[int, int], PairMatches], camera_heights: 
         e = pair_edge(m, hi, hj, threshold_deg, min_inliers)
         if e is not None:
             out.append(e)
+    return out
+
+
+def _heights(camera_heights: Sequence[float] | float, n: int) -> list[float]:
+    if np.isscalar(camera_heights):
+        return [float(camera_heights)] * n
+    heights = [float(h) for h in camera_heights]
+    if len(heights) != n:
+        raise ValueError(f"camera_heights: expected one height or {n}, got {len(heights)}")
+    return heights
+
+
+def match_group_edges(matcher: "Matcher", images: Sequence[str | os.PathLike], camera_heights: Sequence[float] | float,
+                      memo: MutableMapping[tuple[str, str], MatchEdge | None] | None = None) -> list[MatchEdge]:
+    """:class:`MatchEdge` of every pair ``i < j`` of a group of image files that gives a pose,
+    indices in group order.
+
+    Each pair is matched (:meth:`Matcher.match`, features cached per image) and solved
+    (:func:`pair_edge`) in one fixed order, that of the two file names, so that a pair's edge does
+    not depend on the order the files are given in; ``memo`` keeps each pair of files' edge (or
+    ``None``) for the other groups that share it (a benchmark's groups share their panoramas).
+
+    Args:
+        matcher: the :class:`~graph_covis_pyg.matching.match.Matcher`.
+        images: ``N`` image files.
+        camera_heights: ``[N]`` metres, or one height for all panoramas.
+        memo: ``{(file a, file b): edge or None}`` with ``a <= b``, read and filled (default: none).
+    """
+    heights = _heights(camera_heights, len(images))
+    memo = {} if memo is None else memo
+    names = [str(p) for p in images]
+    out = []
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            a, b = names[i], names[j]
+            key = (a, b) if a <= b else (b, a)
+            if key not in memo:
+                ia, ib = (i, j) if a <= b else (j, i)
+                fa, fb = matcher.features(key[0]), matcher.features(key[1])
+                memo[key] = pair_edge(matcher.match(fa, fb, 0, 1), heights[ia], heights[ib])
+            e = memo[key]
+            if e is not None:
+                out.append(dataclasses.replace(e if a <= b else e.reversed(), i=i, j=j))
     return out
