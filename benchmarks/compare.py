@@ -4,7 +4,7 @@ Each of ``BEFORE`` and ``AFTER`` is the ``--out`` folder of a ``python -m benchm
 its ``results.json``), for example the shipped checkpoints and a candidate pair given with
 ``--checkpoint-dir``, both on ``--split val``. It prints every method's ``AFTER`` minus ``BEFORE``
 per group size, ARE/ATE mean and median, with a bootstrap interval over homes
-(:func:`benchmarks.tables.compare_runs`): the figures to decide whether a new pair of weights is
+(:func:`benchmarks.differences.compare_runs`): the figures to decide whether a new pair of weights is
 better than the one it would replace, and by more than the groups' noise. The baselines' rows
 matter as well: a new CoVisPose lifts Greedy and PGO too.
 
@@ -26,7 +26,7 @@ import json
 from pathlib import Path
 from typing import Any, Sequence
 
-from benchmarks.tables import BOOTSTRAP_LEVEL, BOOTSTRAP_RESAMPLES, compare_runs, format_differences
+from benchmarks.differences import BOOTSTRAP_LEVEL, BOOTSTRAP_RESAMPLES, compare_runs, format_differences
 
 #: ``results.json["config"]`` fields that must agree between the compared runs.
 SAME_DATA_FIELDS = ("data_description", "groups_by_size")

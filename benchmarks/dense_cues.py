@@ -48,7 +48,7 @@ _DEFAULT_ROOT = Path(__file__).resolve().parents[1].parent / "shared" / "zind_sa
 
 
 def _pair_dataset(root: Path, width: int, height: int, pairs: int, seed: int, split: str):
-    from benchmarks.zind import load_eval_spaces
+    from benchmarks.zind_inputs import load_eval_spaces
     from graph_covis_pyg.data.cache import ImageCache
     from graph_covis_pyg.data.groups import GroupDataset
 
@@ -83,7 +83,7 @@ def dense_cues(checkpoint: str | Path, root: Path, pairs: int = 60, seed: int = 
     from graph_covis_pyg.geometry.frames import vec4_to_pose, wrap_angle
     from graph_covis_pyg.models.checkpoint import load_checkpoint, load_model
     from graph_covis_pyg.models.covispose import CoVisPose
-    from graph_covis_pyg.training.evaluate import _first_edges, batch_forward
+    from graph_covis_pyg.training.evaluate import first_edges, batch_forward
     from torch_geometric.loader import DataLoader
 
     ckpt = load_checkpoint(checkpoint)
@@ -96,7 +96,7 @@ def dense_cues(checkpoint: str | Path, root: Path, pairs: int = 60, seed: int = 
         pred = batch_forward(model, data)
         psi = model.features.forward_data(data)  # [N, W, D]
         w = data.covis.shape[-1]
-        first_edge = _first_edges(data)
+        first_edge = first_edges(data)
         first = data.ptr[:-1]
         for g in range(data.num_graphs):
             e, i = int(first_edge[g]), int(first[g])

@@ -44,7 +44,26 @@ _WHERE = {
     "HybridInfo": "matches", "match_covariance": "matches", "add_match_factor": "matches",
     "match_pose_graph": "matches", "hybrid_pose_graph": "matches",
 }
-__all__ = list(_WHERE)
+__all__ = [
+    "PairPredictions",
+    "MatchEdge",
+    "select_origin",
+    "in_origin_frame",
+    "spanning_tree",
+    "greedy_spanning_tree",
+    "measurement_edges",
+    "PRIOR_SIGMAS",
+    "BETWEEN_SIGMAS",
+    "pose_graph_optimization",
+    "MatchGraphParams",
+    "DEFAULT_PARAMS",
+    "MatchGraphInfo",
+    "HybridInfo",
+    "match_covariance",
+    "add_match_factor",
+    "match_pose_graph",
+    "hybrid_pose_graph",
+]
 
 
 def __getattr__(name: str) -> Any:

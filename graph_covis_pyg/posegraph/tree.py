@@ -31,9 +31,11 @@ def spanning_tree(n: int, weight: Mapping[Pair, float], origin: int) -> list[Pai
     """The maximum-``weight`` spanning tree of the pairs in ``weight``, as ``(parent, child)``
     edges in breadth-first order from ``origin`` (neighbours visited in index order).
 
-    Kruskal's algorithm (networkx) takes the pairs by weight, highest first; equal weights are
-    taken in the order of ``weight`` (a stable sort), so ties resolve deterministically. Only the
-    tree of ``origin``'s component is returned: nodes no pair connects to it are not reached.
+    Kruskal's algorithm (networkx) takes the pairs by weight, highest first, with a stable sort:
+    equal weights are taken in the order networkx lists the graph's edges (by their first node in
+    index order, then in the order of ``weight``; lexicographic for pairs given as ``i < j`` in
+    lexicographic order), so ties resolve deterministically. Only the tree of ``origin``'s
+    component is returned: nodes no pair connects to it are not reached.
 
     Args:
         n: number of nodes ``N``.

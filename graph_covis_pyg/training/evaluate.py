@@ -73,7 +73,7 @@ def evaluate(model: nn.Module, dataset: GroupDataset, *, batch_size: int = 8, pr
             p = vec4_to_pose(pred["pose"].double().numpy())
             pos.append(np.linalg.norm(p[:, :2] - gt[:, :2], axis=1))
             rot.append(np.degrees(np.abs(wrap_angle(p[:, 2] - gt[:, 2]))))
-            e0 = _first_edges(data)
+            e0 = first_edges(data)
             dense.append(_dense_metrics(pred, data.covis[e0], data.corr[e0], data.boundary[first]))
         else:
             p_all = vec4_to_pose(pred["pose"].double().numpy())
@@ -102,7 +102,7 @@ def evaluate(model: nn.Module, dataset: GroupDataset, *, batch_size: int = 8, pr
     return out
 
 
-def _first_edges(data) -> Tensor:
+def first_edges(data) -> Tensor:
     """Position of edge ``0 -> 1`` of each pair graph in a batch (edges come in graph order)."""
     counts = torch.bincount(data.batch[data.edge_index[0]], minlength=data.num_graphs)
     starts = torch.cumsum(counts, 0) - counts

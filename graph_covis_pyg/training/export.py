@@ -21,7 +21,7 @@ from ..synthetic import data_record
 from .checkpoint import (file_sha256, load_checkpoint, model_from_checkpoint, read_run_info, save_checkpoint,
                          training_lineage)
 from .evaluate import evaluate
-from .loop import _git_commit, evaluate_checkpoint, train_config_of, validation_dataset
+from .loop import git_commit, evaluate_checkpoint, train_config_of, validation_dataset
 
 STORAGE_DTYPES = {"float16": torch.float16, "bfloat16": torch.bfloat16, "float32": torch.float32}
 
@@ -54,7 +54,7 @@ def export_checkpoint(
     if dtype not in STORAGE_DTYPES:
         raise ValueError(f"dtype: expected one of {sorted(STORAGE_DTYPES)}, got {dtype!r}")
     # Before writing: dst is usually a tracked file, so afterwards the tree would always be dirty.
-    commit = _git_commit()
+    commit = git_commit()
     ckpt = load_checkpoint(src, require=("train_config", "epoch", "step"))
     weights = {k: v.to(STORAGE_DTYPES[dtype]) if v.is_floating_point() else v for k, v in ckpt["model"].items()}
     # cast back to float32, exactly as loading the shipped file does
@@ -129,6 +129,6 @@ def revalidate_checkpoint(path: str | os.PathLike, *, data_root: str | os.PathLi
         {"val_data": meta.get("val_data", meta.get("data")), "val_metrics": meta.get("val_metrics"), "commit": earlier}]
     meta["val_metrics"] = val
     meta["val_data"] = data_record(data_root)
-    meta["revalidated"] = {"commit": _git_commit(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "argv": sys.argv}
+    meta["revalidated"] = {"commit": git_commit(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "argv": sys.argv}
     _write_metadata(meta_path, meta)
     return meta

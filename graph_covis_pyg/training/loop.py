@@ -87,7 +87,7 @@ def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig, *, ckp
     """
     src = load_model(path, ckpt=ckpt)
     if isinstance(src, GraphCoVis):
-        differ = [k for k in _differing_keys(src.cfg.to_dict(), model_cfg.to_dict())
+        differ = [k for k in differing_keys(src.cfg.to_dict(), model_cfg.to_dict())
                   if not k.startswith("loss.") and k != "max_nodes"
                   and not (k == "num_layers" and model_cfg.num_layers > src.cfg.num_layers)]
         if differ:
@@ -108,13 +108,13 @@ def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig, *, ckp
     return GraphCoVis.from_covispose(src, model_cfg)  # load_model gives only the two kinds
 
 
-def _differing_keys(a: dict, b: dict, prefix: str = "") -> list[str]:
+def differing_keys(a: dict, b: dict, prefix: str = "") -> list[str]:
     """The dotted keys (e.g. ``"loss.beta_nt"``) whose values differ between two nested dicts."""
     out: list[str] = []
     for k in sorted(set(a) | set(b)):
         x, y = a.get(k), b.get(k)
         if isinstance(x, dict) and isinstance(y, dict):
-            out += _differing_keys(x, y, f"{prefix}{k}.")
+            out += differing_keys(x, y, f"{prefix}{k}.")
         elif x != y:
             out.append(f"{prefix}{k}")
     return out
@@ -192,11 +192,12 @@ def train_config_of(ckpt: dict, path: str | os.PathLike) -> TrainConfig:
         raise CheckpointError(f"{path}: its train_config does not parse ({exc})") from exc
 
 
-def _git_commit() -> str:
-    """The repository's HEAD commit (with ``-dirty`` when it has changes), or ``""`` outside git."""
+def git_commit(where: str | os.PathLike | None = None) -> str:
+    """HEAD commit of the git repository holding ``where`` (default: this package's folder), with
+    ``-dirty`` when tracked files have changes, or ``""`` outside git."""
     import subprocess
 
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parent if where is None else Path(where)
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
                               timeout=10, check=True).stdout.strip()
@@ -499,7 +500,7 @@ def train(
         out.mkdir(parents=True, exist_ok=True)
         (out / "train_config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
         # Every (re)start of the run: what ran, from which commit, when, on what.
-        append_run_info(out, {"argv": sys.argv, "commit": _git_commit(), "start_epoch": start_epoch,
+        append_run_info(out, {"argv": sys.argv, "commit": git_commit(), "start_epoch": start_epoch,
                               "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "world_size": world,
                               "threads": torch.get_num_threads(), "device": str(device), "bf16": use_bf16,
                               "data_root": str(Path(data_root).resolve())})

@@ -28,7 +28,7 @@ from .checkpoint import (
     normalized_model_config, read_run_info, save_checkpoint, stage_name, training_lineage,
 )
 from .evaluate import evaluate
-from .loop import _differing_keys, _git_commit, build_model, train_config_of, validation_dataset
+from .loop import differing_keys, git_commit, build_model, train_config_of, validation_dataset
 
 #: the file a soup's run folder holds (the name ``graph-covis export`` and ``--init-from`` expect of a run)
 SOUP_FILE = "best.pt"
@@ -119,7 +119,7 @@ def make_soup(
     for p, c in zip(paths[1:], ckpts[1:]):
         if c["kind"] != kind:
             raise CheckpointError(f"{p}: a {c['kind']!r} checkpoint, {paths[0]} is {kind!r}")
-        differ = [k for k in _differing_keys(normalized_model_config(c), ref) if not k.startswith("loss.")]
+        differ = [k for k in differing_keys(normalized_model_config(c), ref) if not k.startswith("loss.")]
         if differ:
             raise CheckpointError(f"{p}: another model config than {paths[0]} (differs in {', '.join(differ)})")
     # Through the model, so that ingredients saved before a layer's parameters were renamed
@@ -143,7 +143,7 @@ def make_soup(
                             "cpu_hours": history[-1].get("cpu_hours") if history else None,
                             "runs": _run_info(p), "val": val_of(c["model"])})
     val = val_of(weights)
-    record = {"ingredients": ingredients, "argv": sys.argv, "commit": _git_commit(),
+    record = {"ingredients": ingredients, "argv": sys.argv, "commit": git_commit(),
               "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "wall_s": time.time() - t0,
               "val_groups_per_size": cfg.val_groups_per_size, "val_group_sizes": list(cfg.val_sizes)}
     payload = {"kind": kind, "model_config": last["model_config"], "train_config": last["train_config"],

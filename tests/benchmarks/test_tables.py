@@ -12,29 +12,28 @@ REPO = Path(__file__).resolve().parents[2]
 if str(REPO) not in sys.path:  # benchmarks/ is a repo-root folder, not an installed package
     sys.path.insert(0, str(REPO))
 
-from benchmarks.tables import (  # noqa: E402
-    METHOD_LABELS,
-    PAPER,
-    PAPER_SOURCE,
+from benchmarks.differences import _weighted_stat, bootstrap_differences, compare_runs, format_differences  # noqa: E402
+from benchmarks.references import (  # noqa: E402
     REFERENCE_LABELS,
     REFERENCES,
     REFERENCES_TITLE,
-    bootstrap_differences,
     build_reference_table,
-    build_tables,
-    check_same_groups,
-    compare_runs,
-    connectivity_bucket,
-    format_differences,
     format_references,
-    format_table,
-    make_record,
     reference_poses,
     reference_records,
     references_by_size,
 )
+from benchmarks.tables import (  # noqa: E402
+    METHOD_LABELS,
+    PAPER,
+    PAPER_SOURCE,
+    build_tables,
+    check_same_groups,
+    connectivity_bucket,
+    format_table,
+    make_record,
+)
 from benchmarks.tables import PAPER_METHODS as METHODS  # noqa: E402  (records of the paper's three methods)
-from benchmarks.tables import _weighted_stat  # noqa: E402
 
 PAPER_TEX = REPO / "../shared/papers/graph-covis.tex"
 

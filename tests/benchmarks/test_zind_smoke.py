@@ -21,7 +21,9 @@ if str(REPO) not in sys.path:  # benchmarks/ is a repo-root folder, not an insta
     sys.path.insert(0, str(REPO))
 
 from benchmarks import zind  # noqa: E402
-from benchmarks.tables import MATCHING_METHODS, METHOD_LABELS, METHODS, MIN_BOOTSTRAP_HOMES, PAPER_SOURCE  # noqa: E402
+from benchmarks import zind_inputs  # noqa: E402
+from benchmarks.differences import MIN_BOOTSTRAP_HOMES  # noqa: E402
+from benchmarks.tables import MATCHING_METHODS, METHOD_LABELS, METHODS, PAPER_SOURCE  # noqa: E402
 
 #: The methods of a run without feature matching (the default on synthetic homes).
 RUN_METHODS = tuple(m for m in METHODS if m not in MATCHING_METHODS)
@@ -97,7 +99,7 @@ def test_smoke_writes_tables_and_files(smoke):
 
 
 def test_reference_rows_are_written_apart_and_reproduce_from_the_groups(smoke):
-    from benchmarks.tables import REFERENCE_LABELS, REFERENCES, REFERENCES_TITLE, reference_records, references_by_size
+    from benchmarks.references import REFERENCE_LABELS, REFERENCES, REFERENCES_TITLE, reference_records, references_by_size
 
     proc, out, _ = smoke
     res = json.loads((out / "results.json").read_text())
@@ -292,7 +294,7 @@ def test_split_homes_are_the_generators_tours_of_that_split(tmp_path, split):
     from graph_covis_pyg.synthetic import generate_dataset
 
     full = generate_dataset(tmp_path / "full", homes=10, seed=3, width=16, progress=False)
-    tours = zind.write_synthetic_homes(tmp_path / split, seed=3, homes=10, width=16, progress=False, split=split)
+    tours = zind_inputs.write_synthetic_homes(tmp_path / split, seed=3, homes=10, width=16, progress=False, split=split)
     partition = json.loads((full / "zind_partition.json").read_text())
     assert tours == partition[split] and tours
     assert sorted(p.name for p in (tmp_path / split).iterdir() if p.is_dir()) == sorted(tours)
@@ -300,22 +302,22 @@ def test_split_homes_are_the_generators_tours_of_that_split(tmp_path, split):
         cmp = filecmp.dircmp(full / t, tmp_path / split / t)
         assert not cmp.left_only and not cmp.right_only and not cmp.diff_files
         assert not filecmp.dircmp(full / t / "panos", tmp_path / split / t / "panos").diff_files
-    assert zind.synthetic_homes_ready(tmp_path / split, 3, 10, 16, split)
-    assert not zind.synthetic_homes_ready(tmp_path / split, 3, 11, 16, split)
+    assert zind_inputs.synthetic_homes_ready(tmp_path / split, 3, 10, 16, split)
+    assert not zind_inputs.synthetic_homes_ready(tmp_path / split, 3, 11, 16, split)
     other = "val" if split == "test" else "test"
-    assert not zind.synthetic_homes_ready(tmp_path / split, 3, 10, 16, other)
-    assert not zind.synthetic_homes_ready(tmp_path / split, 3, 10, 16, split, style="real")  # another render style
-    real = zind.write_synthetic_homes(tmp_path / "real", seed=3, homes=10, width=16, progress=False, split=split,
+    assert not zind_inputs.synthetic_homes_ready(tmp_path / split, 3, 10, 16, other)
+    assert not zind_inputs.synthetic_homes_ready(tmp_path / split, 3, 10, 16, split, style="real")  # another render style
+    real = zind_inputs.write_synthetic_homes(tmp_path / "real", seed=3, homes=10, width=16, progress=False, split=split,
                                       style="real")
-    assert real == tours and zind.synthetic_homes_ready(tmp_path / "real", 3, 10, 16, split, style="real")
-    assert zind.synthetic_folder(tmp_path, 3, 10, 16, split, "real") != zind.synthetic_folder(tmp_path, 3, 10, 16, split)
+    assert real == tours and zind_inputs.synthetic_homes_ready(tmp_path / "real", 3, 10, 16, split, style="real")
+    assert zind_inputs.synthetic_folder(tmp_path, 3, 10, 16, split, "real") != zind_inputs.synthetic_folder(tmp_path, 3, 10, 16, split)
 
 
 def test_an_unknown_split_is_refused_before_touching_the_folder(tmp_path):
     (tmp_path / "d").mkdir()
     (tmp_path / "d" / "0000").mkdir()  # an earlier attempt's tour, which a rewrite would remove
     with pytest.raises(zind.BenchmarkError, match="split must be one of test, val"):
-        zind.write_synthetic_homes(tmp_path / "d", seed=3, homes=10, width=16, progress=False, split="train")
+        zind_inputs.write_synthetic_homes(tmp_path / "d", seed=3, homes=10, width=16, progress=False, split="train")
     assert (tmp_path / "d" / "0000").is_dir()
 
 
@@ -326,7 +328,7 @@ def test_val_split_run_evaluates_the_val_homes_and_says_so(tiny_checkpoints, tmp
     res = json.loads((out / "results.json").read_text())
     assert res["config"]["split"] == "val" and "val split of seed 0" in res["config"]["data_description"]
     (folder,) = data.iterdir()
-    assert folder == zind.synthetic_folder(data, zind.DEFAULT_SEED, zind.SMOKE_HOMES, zind.DEFAULT_WIDTH, "val")
+    assert folder == zind_inputs.synthetic_folder(data, zind.DEFAULT_SEED, zind.SMOKE_HOMES, zind.DEFAULT_WIDTH, "val")
     val = json.loads((folder / "zind_partition.json").read_text())["val"]
     assert {r["space_id"].split("/")[0] for r in res["records"]} <= set(val)
     assert "val split of seed 0" in (out / "results.md").read_text()

@@ -139,3 +139,35 @@ def test_inference_wrappers_of_the_match_methods() -> None:
     assert hyb.method == "hybrid" and not hyb.matching.contributed
     np.testing.assert_array_equal(hyb.poses, gc.poses)
     assert hyb.origin == gc.origin and hyb.covis is gc.covis
+
+
+def test_params_are_frozen_validated_and_override_the_threshold() -> None:
+    import dataclasses
+
+    params = MatchGraphParams()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        params.min_inliers = 3  # type: ignore[misc]
+    with pytest.raises(ValueError, match="hybrid_kernel_type"):
+        MatchGraphParams(hybrid_kernel_type="l2")
+    world = random_world(3, np.random.default_rng(9))
+    edges = [match_edge(world, 0, 1, 30), match_edge(world, 1, 2, 30)]
+    assert match_pose_graph(3, edges)[1].factors == [(0, 1), (1, 2)]
+    strict = params.replace(min_inliers=31)
+    _, info = match_pose_graph(3, edges, params=strict)
+    assert info.factors == [] and not info.contributed
+    _, info = hybrid_pose_graph(in_frame(world, 0), np.full((3, 3), 0.8), 0, edges, params=strict)
+    assert not info.contributed
+    # the sigma floors come from the params too
+    tight = MatchEdge(0, 1, 0.0, np.array([1.0, 0.0]), 50, 1e-6, 1e-6)
+    loose = params.replace(min_yaw_sigma=0.5)
+    assert match_covariance(tight, 3.0, 0.4, loose)[2, 2] == pytest.approx(0.25)
+
+
+def test_info_records_have_the_benchmark_fields() -> None:
+    from graph_covis_pyg.posegraph import HybridInfo, MatchGraphInfo
+
+    m = MatchGraphInfo(0, [True, False], [(0, 1)])
+    assert m.contributed and m.to_dict() == {"connected": [True, False], "match_factors": [[0, 1]]}
+    h = HybridInfo(False, [], "graphcovis")
+    assert h.connected is None
+    assert h.to_dict() == {"matching_contributed": False, "match_factors": [], "hybrid_start": "graphcovis"}

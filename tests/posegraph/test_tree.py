@@ -111,3 +111,48 @@ def test_greedy_chains_parent_to_child_prediction() -> None:
     assert tree == [(0, 1), (1, 2)]
     # origin_T_2 = (1, 0, pi/2) ∘ (2, 0, 0) = (1, 2, pi/2), by hand.
     np.testing.assert_allclose(poses, [[0, 0, 0], [1, 0, np.pi / 2], [1, 2, np.pi / 2]], atol=1e-12)
+
+
+# ----------------------------------------------------------------------------
+# The one spanning tree
+# ----------------------------------------------------------------------------
+def test_spanning_tree_breaks_ties_by_edge_order_and_leaves_out_other_components() -> None:
+    # 1-2 first; 0-1 and 0-2 tie: networkx lists node 0's pairs in the order they were given.
+    assert spanning_tree(4, {(1, 2): 2.0, (0, 1): 1.0, (0, 2): 1.0}, origin=2) == [(2, 1), (1, 0)]
+    assert spanning_tree(4, {(1, 2): 2.0, (0, 2): 1.0, (0, 1): 1.0}, origin=2) == [(2, 0), (2, 1)]
+    # node 3 is in no pair: not reached; highest weights first
+    assert spanning_tree(4, {(0, 1): 0.2, (1, 2): 0.9, (0, 2): 0.5}, origin=0) == [(0, 2), (2, 1)]
+
+
+def test_chain_poses_compose_along_the_tree_and_mark_what_is_reached() -> None:
+    world = random_world(4, np.random.default_rng(11))
+    rel = {(i, j): se2_relative(world[i], world[j]) for i in range(4) for j in range(4) if i != j}
+    poses, reached = chain_poses(4, 1, [(1, 0), (0, 2)], rel)
+    assert reached.tolist() == [True, True, True, False]
+    ate, are = errors(poses[:3], se2_relative(world[1], world)[:3])
+    assert ate < 1e-9 and are < 1e-9
+    np.testing.assert_array_equal(poses[3], 0.0)
+
+
+def test_tree_starts_route_around_each_tree_edge_in_turn() -> None:
+    world = random_world(3, np.random.default_rng(12))
+    rel = {(i, j): se2_relative(world[i], world[j]) for i in range(3) for j in range(3) if i != j}
+    wrong = dict(rel)
+    wrong[(0, 1)] = se2_compose(rel[(0, 1)], np.array([2.0, 0.0, 1.0]))  # the strongest pair is wrong
+    wrong[(1, 0)] = np.array([0.0, 0.0, 0.0])  # (never read: the tree goes 0 -> 1)
+    starts, reached = tree_starts(3, 0, wrong, {(0, 1): 9.0, (1, 2): 5.0, (0, 2): 4.0})
+    assert reached.all() and len(starts) == 3  # the first tree, then one without each of its 2 edges
+    truth = se2_relative(world[0], world)
+    best = min(errors(s, truth)[0] for s in starts)
+    assert best < 1e-9  # the tree without the wrong pair recovers the truth
+    assert errors(starts[0], truth)[0] > 1.0
+    # a tree edge whose removal disconnects a node gives no alternative
+    starts, _ = tree_starts(3, 0, rel, {(0, 1): 1.0, (1, 2): 1.0})
+    assert len(starts) == 1
+
+
+def test_greedy_and_measurement_edges_share_one_tree() -> None:
+    rng = np.random.default_rng(13)
+    pred = PairPredictions(exact_rel(random_world(5, rng)), rng.uniform(0.2, 0.9, (5, 5)))
+    _, tree = greedy_spanning_tree(pred, origin=3)
+    assert measurement_edges(pred, origin=3)[: len(tree)] == tree
