@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .io import cleanup_partials, replace_dir, sync_tree
+from . import io as _io  # looked up at call time, so that a test can stand in for one step
 
 __all__ = ["new_staging", "publish", "clean_stale_publish", "staging_owner"]
 
@@ -67,8 +67,8 @@ def publish(staging: Path, out: Path) -> Path:
     never a mix of two or a partial file. A kill between the two renames leaves the previous
     results beside ``out``, which the next run puts back (:func:`clean_stale_publish`).
     """
-    sync_tree(staging)
-    return replace_dir(staging, out)
+    _io.sync_tree(staging)
+    return _io.replace_dir(staging, out)
 
 
 def clean_stale_publish(out: Path, subfolders: tuple[str, ...] = ("figures",)) -> list[Path]:
@@ -104,5 +104,5 @@ def clean_stale_publish(out: Path, subfolders: tuple[str, ...] = ("figures",)) -
                 shutil.rmtree(p, ignore_errors=True)
                 done.append(p)
         for folder in (out, *(out / s for s in subfolders)):
-            done += cleanup_partials(folder)
+            done += _io.cleanup_partials(folder)
     return done
