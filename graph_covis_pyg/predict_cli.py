@@ -325,7 +325,7 @@ def add_predict_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("images", nargs="+", metavar="IMAGE", help="two or more panorama images (2:1, any size)")
     p.add_argument("--checkpoint", help="checkpoint .pt or run folder with best.pt "
                    f"(default: the shipped cpu checkpoint installed with the package, or ${CHECKPOINT_DIR_ENV})")
-    p.add_argument("--method", default="graphcovis", choices=list(METHODS),
+    p.add_argument("--method", default="graphcovis", choices=sorted(METHODS, key=lambda m: m != "graphcovis"),
                    help="graphcovis (Graph-CoVis checkpoint), CoVisPose + greedy / pgo, matches (feature matches + "
                         "pose graph, no model) or hybrid (Graph-CoVis + feature matches); matches and hybrid need "
                         "the [matching] extra (default: graphcovis)")
