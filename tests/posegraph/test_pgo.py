@@ -7,7 +7,7 @@ import pytest
 
 from graph_covis_pyg.geometry.frames import se2_compose, se2_inverse, se2_relative, wrap_angle
 from graph_covis_pyg.posegraph import BETWEEN_SIGMAS, PRIOR_SIGMAS, PairPredictions, greedy_spanning_tree, measurement_edges, pose_graph_optimization
-from posegraph_helpers import errors, exact_rel, noisy_predictions, random_world, to_array
+from posegraph_helpers import exact_rel, noisy_predictions, random_world, to_array
 
 
 # ----------------------------------------------------------------------------
