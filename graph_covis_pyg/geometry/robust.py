@@ -3,8 +3,8 @@ r"""A generic, deterministic RANSAC / LO-RANSAC loop (numpy only).
 The loop knows nothing about the model: the caller supplies a *minimal solver* (indices of a
 sample to zero, one or several candidate models), a *residual* function (a model to one residual
 per datum) and an inlier threshold in the residual's units. It serves any estimation problem,
-e.g. an SE(2) pose from 2-D point pairs (:mod:`graph_covis_pyg.geometry.se2_fit`) or a 2-DOF pose
-of two upright panoramas from bearing matches.
+e.g. an SE(2) pose from 2-D point pairs or the 2-DOF pose of two upright panoramas from bearing
+matches (:mod:`graph_covis_pyg.geometry.upright`).
 
 Hypotheses are scored with MSAC (truncated quadratic cost, lower is better) by default or by
 inlier count. With a ``refine`` callback the loop is LO-RANSAC: every new best hypothesis is
