@@ -80,7 +80,8 @@ def _retrieval(psi_a: torch.Tensor, psi_b: torch.Tensor, covis: torch.Tensor, co
 @torch.inference_mode()
 def dense_cues(checkpoint: str | Path, root: Path, pairs: int = 60, seed: int = 0, split: str = "test") -> dict[str, Any]:
     """The dense cues of one checkpoint on ``pairs`` co-visible pairs under ``root`` (see module doc)."""
-    from graph_covis_pyg.geometry.frames import vec4_to_pose, wrap_angle
+    from graph_covis_pyg.geometry.frames import angle_error, vec4_to_pose
+    from graph_covis_pyg.losses import wrapped_angle_error
     from graph_covis_pyg.models.checkpoint import load_checkpoint, load_model
     from graph_covis_pyg.models.covispose import CoVisPose
     from graph_covis_pyg.training.evaluate import _first_edges, batch_forward
@@ -106,9 +107,9 @@ def dense_cues(checkpoint: str | Path, root: Path, pairs: int = 60, seed: int = 
             logit = pred["covis_logit"][row, :w].float()
             acc.append(((logit > 0).float() == covis).float().mean().item())
             c = pred["corr"][row, :w].float()
-            err = torch.remainder(torch.atan2(c[:, 1], c[:, 0]) - corr + math.pi, 2 * math.pi) - math.pi
+            err = wrapped_angle_error(c, corr)
             m = covis > 0.5
-            corr_err.extend(np.degrees(err.abs()[m].numpy()).tolist())
+            corr_err.extend(np.degrees(err[m].numpy()).tolist())
             b_true = data.boundary[i]
             ok = torch.isfinite(b_true)
             bnd.extend(np.degrees((pred["boundary"][row, :w].float() - b_true).abs()[ok].numpy()).tolist())
@@ -117,7 +118,7 @@ def dense_cues(checkpoint: str | Path, root: Path, pairs: int = 60, seed: int = 
             if isinstance(model, CoVisPose):
                 p = vec4_to_pose(pred["pose"][g].double().numpy()[None])[0]
                 gt = vec4_to_pose(data.pose[i + 1].double().numpy()[None])[0]
-                rot.append(abs(math.degrees(float(wrap_angle(p[2] - gt[2])))))
+                rot.append(math.degrees(float(angle_error(p[2], gt[2]))))
                 trans.append(float(np.linalg.norm(p[:2] - gt[:2])))
     out = {
         "checkpoint": str(checkpoint), "kind": ckpt.get("kind"), "pairs": len(ds),

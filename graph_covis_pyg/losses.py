@@ -48,6 +48,7 @@ from torch import Tensor
 from torch_geometric.utils import to_dense_batch
 
 from .data.groups import reverse_edge_perm
+from .geometry.frames import angle_error_torch, azimuth_to_column_index_torch
 from .models.config import CoVisPoseConfig, GraphCoVisConfig, LossConfig
 from .nn.checks import check_shape
 from .nn.pose import normalize_rotation, pairwise_relative
@@ -78,9 +79,8 @@ def _group_masked_mean(x: Tensor, mask: Tensor, group: Tensor, num_groups: int) 
 
 def wrapped_angle_error(pred_cs: Tensor, target: Tensor) -> Tensor:
     """``|wrap(atan2(sin, cos) − target)|`` (radians, in ``[0, π]``) for ``pred_cs [..., 2]``
-    = (cos, sin) and ``target [...]`` (radians)."""
-    d = torch.atan2(pred_cs[..., 1], pred_cs[..., 0]) - target
-    return torch.remainder(d + math.pi, 2 * math.pi).sub(math.pi).abs()
+    = (cos, sin) and ``target [...]`` (radians); the wrap is :func:`~.geometry.frames.angle_error_torch`."""
+    return angle_error_torch(torch.atan2(pred_cs[..., 1], pred_cs[..., 0]), target)
 
 
 def _batch_vector(data) -> Tensor:
@@ -156,8 +156,7 @@ def match_nll(tokens: Tensor, corr: Tensor) -> Tensor:
     a, b = h[:, :w], h[:, w:]
     logits_ab = a @ b.transpose(1, 2) / math.sqrt(d)  # [K, W(a), W(b)]
     logits = torch.cat([logits_ab, logits_ab.transpose(1, 2)], dim=1)  # rows: querying columns
-    # frames.azimuth_to_column: u = (az + π) / 2π · W; the column holding u is floor(u) mod W.
-    target = torch.floor((corr + math.pi) / (2 * math.pi) * w).long().remainder(w)
+    target = azimuth_to_column_index_torch(corr, w)
     return F.cross_entropy(logits.reshape(-1, w), target.reshape(-1), reduction="none").view(k, t)
 
 

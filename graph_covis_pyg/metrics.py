@@ -6,7 +6,7 @@ from typing import Any
 import numpy as np
 
 from .geometry.alignment import _check_finite, align_poses
-from .geometry.frames import wrap_angle
+from .geometry.frames import angle_error
 from .geometry.labels import connectivity_percent, is_fully_connected
 
 
@@ -45,7 +45,7 @@ def pose_errors(pred: Any, gt: Any) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"pred and gt differ in shape: {pred.shape} vs {gt.shape}")
     aligned = align_poses(pred, gt)
     ate = np.linalg.norm(aligned[:, :2] - gt[:, :2], axis=-1)
-    are = np.degrees(np.abs(wrap_angle(aligned[:, 2] - gt[:, 2])))
+    are = np.degrees(angle_error(aligned[:, 2], gt[:, 2]))
     return ate, are
 
 

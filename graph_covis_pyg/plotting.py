@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .geometry.frames import azimuth_to_direction, column_azimuths, rot2, se2_apply
+from .geometry.frames import azimuth_to_direction, column_azimuths, floor_range_from_boundary, rot2, se2_apply
 from .io import atomic_open
 
 __all__ = ["DEFAULT_CAMERA_HEIGHT", "boundary_to_floor_points", "floor_outline", "plot_group_topdown", "new_figure",
@@ -35,7 +35,7 @@ def boundary_to_floor_points(
 
     Column ``u`` of ``W`` looks along local azimuth ``column_azimuths(W)[u]``; its boundary
     elevation ``b < 0`` puts the floor-wall point at horizontal range
-    ``r = camera_height / tan(-b)`` from the camera.
+    ``r = camera_height / tan(-b)`` from the camera (:func:`~.geometry.frames.floor_range_from_boundary`).
 
     Args:
         world_T_pano: ``[3]`` pose (x m, y m, yaw rad) of the panorama.
@@ -53,11 +53,7 @@ def boundary_to_floor_points(
         raise ValueError(f"boundary: expected [W], got shape {list(boundary.shape)}")
     if not camera_height > 0:
         raise ValueError(f"camera_height must be > 0 metres, got {camera_height!r}")
-    depression = -boundary
-    # tan is monotonic on (0, pi/2): comparing angles avoids dividing by ~0 near the horizon.
-    keep = (depression > np.arctan2(camera_height, max_range)) & (depression < np.pi / 2)
-    r = np.full(boundary.shape, np.nan)
-    r[keep] = camera_height / np.tan(depression[keep])
+    r = floor_range_from_boundary(boundary, camera_height, max_range)
     local = r[:, None] * azimuth_to_direction(column_azimuths(boundary.shape[0]))
     return se2_apply(np.asarray(world_T_pano, dtype=np.float64), local)
 

@@ -47,10 +47,35 @@ Panorama columns
   height ``H``: ``elev = (0.5 - v / H) * pi``; positive is above the horizon
   (:func:`row_to_elevation`).
 
+Bearings
+--------
+* A *bearing* is a 3-D direction in a panorama's camera frame: the pano frame's
+  x/y floor axes, z up, origin at the camera centre. Azimuth ``az`` and
+  elevation ``el`` look along ``(-sin az cos el, cos az cos el, sin el)``
+  (:func:`bearings_from_angles`, inverse :func:`bearing_angles`); pixel
+  ``(u, v)`` looks along the bearing of its column's azimuth and its row's
+  elevation (:func:`bearings_from_pixels`, inverse :func:`pixels_from_bearings`).
+
+Floor-wall boundary
+-------------------
+* A camera ``h`` metres above the floor sees a floor point at horizontal range
+  ``r`` at elevation ``boundary = atan2(-h, r)`` (radians, in ``(-pi/2, 0)``):
+  :func:`boundary_from_floor_range`, inverse :func:`floor_range_from_boundary`
+  (``r = h / tan(-boundary)``).
+
+Torch twins
+-----------
+The losses need a few of these maps on tensors: the functions ending in
+``_torch`` are the same formulas on ``torch.Tensor`` inputs, written with tensor
+methods only, so this module imports no torch.
+
 The model's pose output ``[t_x, t_y, cos, sin]`` is ``origin_T_i`` with the
 rotation given by its cosine and sine.
 """
 from __future__ import annotations
+
+import math
+from typing import Any
 
 import numpy as np
 
@@ -64,6 +89,12 @@ def wrap_angle(angle: ArrayLike) -> np.ndarray:
     a = np.asarray(angle, dtype=np.float64)
     wrapped = np.mod(a + np.pi, TWO_PI) - np.pi  # [-pi, pi)
     return np.where(wrapped <= -np.pi, wrapped + TWO_PI, wrapped)
+
+
+def angle_error(a: ArrayLike, b: ArrayLike) -> np.ndarray:
+    """Absolute wrapped difference ``|wrap(a - b)|`` (radians, in ``[0, pi]``) of angles
+    ``a`` and ``b`` (radians, broadcasting): 179° against -179° is 2° apart, not 358°."""
+    return np.abs(wrap_angle(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64)))
 
 
 # ----------------------------------------------------------------------------
@@ -104,6 +135,82 @@ def row_to_elevation(v: ArrayLike, height: int) -> np.ndarray:
 def elevation_to_row(elev: ArrayLike, height: int) -> np.ndarray:
     """Continuous image row (pixels, top = 0) of elevation ``elev`` (radians)."""
     return (0.5 - np.asarray(elev, dtype=np.float64) / np.pi) * height
+
+
+# ----------------------------------------------------------------------------
+# Bearings (3-D directions in the camera frame)
+# ----------------------------------------------------------------------------
+def bearings_from_angles(az: ArrayLike, el: ArrayLike) -> np.ndarray:
+    """Unit bearings ``[..., 3]`` of azimuths ``az`` and elevations ``el`` (radians, broadcasting)."""
+    az = np.asarray(az, dtype=np.float64)
+    el = np.asarray(el, dtype=np.float64)
+    c = np.cos(el)
+    return np.stack([-np.sin(az) * c, np.cos(az) * c, np.sin(el)], axis=-1)
+
+
+def bearing_angles(bearings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Azimuth and elevation ``([...], [...])`` (radians) of bearings ``[..., 3]`` of any norm > 0."""
+    b = np.asarray(bearings, dtype=np.float64)
+    return direction_to_azimuth(b[..., :2]), np.arctan2(b[..., 2], np.hypot(b[..., 0], b[..., 1]))
+
+
+def bearings_from_pixels(uv: np.ndarray, width: int, height: int, *, pixel_center: float = 0.5) -> np.ndarray:
+    """Unit bearings ``[M, 3]`` of equirectangular pixel coordinates.
+
+    Args:
+        uv: ``[M, 2]`` continuous pixel coordinates ``(u, v)`` (column, row; pixels). With the
+            default ``pixel_center=0.5`` they follow this module: the left/top image edge is at 0
+            and the centre of pixel ``k`` at ``k + 0.5``.
+        width, height: image size (pixels), ``width == 2 * height`` for a full panorama.
+        pixel_center: coordinate of the first pixel's centre in ``uv``: pass ``0.0`` for
+            keypoints whose pixel centres sit at integers (many feature detectors). Half a
+            pixel is ``180 / height`` degrees.
+
+    Returns:
+        ``[M, 3]`` unit vectors in the camera frame (x, y floor axes of the pano frame, z up).
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    if uv.ndim != 2 or uv.shape[1] != 2:
+        raise ValueError(f"bearings_from_pixels: expected uv [M, 2], got shape {list(uv.shape)}")
+    if width <= 0 or height <= 0:
+        raise ValueError(f"bearings_from_pixels: width and height must be positive, got {width}x{height}")
+    shift = 0.5 - float(pixel_center)
+    return bearings_from_angles(column_to_azimuth(uv[:, 0] + shift, width), row_to_elevation(uv[:, 1] + shift, height))
+
+
+def pixels_from_bearings(bearings: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Continuous equirectangular pixel coordinates ``[M, 2]`` (``u`` in ``[0, W)``, ``v``;
+    pixels, pixel ``k``'s centre at ``k + 0.5``) of bearings ``[M, 3]`` (any norm > 0), the
+    inverse of :func:`bearings_from_pixels`."""
+    az, el = bearing_angles(np.asarray(bearings, dtype=np.float64).reshape(-1, 3))
+    return np.stack([azimuth_to_column(az, width), elevation_to_row(el, height)], -1)
+
+
+# ----------------------------------------------------------------------------
+# Floor-wall boundary <-> floor range
+# ----------------------------------------------------------------------------
+def boundary_from_floor_range(floor_range: ArrayLike, camera_height: float) -> np.ndarray:
+    """Elevation (radians, in ``(-pi/2, 0)``; NaN where the range is NaN) of the floor point at
+    horizontal range ``floor_range`` (metres) from a camera ``camera_height`` metres above it."""
+    return np.arctan2(-float(camera_height), np.asarray(floor_range, dtype=np.float64))
+
+
+def floor_range_from_boundary(
+    boundary: ArrayLike, camera_height: float, max_range: float = math.inf
+) -> np.ndarray:
+    """Horizontal range (metres) of the floor point seen at elevation ``boundary`` (radians) by a
+    camera ``camera_height`` metres above the floor: ``camera_height / tan(-boundary)``.
+
+    NaN where there is no such point worth a range: the boundary at or above the horizon (or
+    NaN), at or below the nadir, or farther than ``max_range`` metres.
+    """
+    boundary = np.asarray(boundary, dtype=np.float64)
+    depression = -boundary
+    # tan is monotonic on (0, pi/2): comparing angles avoids dividing by ~0 near the horizon.
+    keep = (depression > -boundary_from_floor_range(max_range, camera_height)) & (depression < np.pi / 2)
+    r = np.full(boundary.shape, np.nan)
+    r[keep] = camera_height / np.tan(depression[keep])
+    return r
 
 
 def roll_yaw(yaw: ArrayLike, shift: int, width: int) -> np.ndarray:
@@ -179,3 +286,17 @@ def zind_local_to_global(
     return (np.asarray(local, dtype=np.float64) @ np.array([[c, s], [-s, c]])) * scale + np.asarray(
         translation, dtype=np.float64
     )
+
+
+# ----------------------------------------------------------------------------
+# Torch twins (tensor methods only: this module does not import torch)
+# ----------------------------------------------------------------------------
+def angle_error_torch(a: Any, b: Any) -> Any:
+    """:func:`angle_error` of tensors: ``|wrap(a - b)|`` (radians, in ``[0, pi]``), broadcasting."""
+    return (a - b + math.pi).remainder(2 * math.pi).sub(math.pi).abs()
+
+
+def azimuth_to_column_index_torch(az: Any, width: int) -> Any:
+    """Index (int64 tensor, in ``[0, W)``) of the column of ``width`` that holds azimuths ``az``
+    (radians, tensor): ``floor(u) mod W`` of :func:`azimuth_to_column`'s ``u``."""
+    return ((az + math.pi) / (2 * math.pi) * width).floor().long().remainder(width)

@@ -4,7 +4,8 @@ For each of the ``W`` feature columns ``u`` of pano ``i`` (column centres), the 
 ray of the column is cast from camera ``i`` against the space's walls and occluders; its first
 hit ``P`` is the floor-wall boundary point. Then
 
-* ``boundary_i(u) = atan2(-h_i, r)``: elevation (radians, < 0) of ``P``, ``r = |P - c_i|``;
+* ``boundary_i(u) = atan2(-h_i, r)``: elevation (radians, < 0) of ``P``, ``r = |P - c_i|``
+  (:func:`~.frames.boundary_from_floor_range`);
 * ``covis_ij(u)``: ``P`` is visible from camera ``j`` (:func:`~.raycast.segment_visible`);
 * ``corr_ij(u)``: local azimuth of ``P`` in pano ``j`` (radians in ``(-pi, pi]``), NaN where
   not co-visible.
@@ -28,6 +29,7 @@ import numpy as np
 
 from .frames import (
     azimuth_to_direction,
+    boundary_from_floor_range,
     column_azimuths,
     direction_to_azimuth,
     rot2,
@@ -130,7 +132,7 @@ def boundary_points(space: SpaceLike, pano: PanoLike, width: int) -> tuple[np.nd
 def boundary_angles(space: SpaceLike, pano: PanoLike, width: int) -> np.ndarray:
     """Floor-wall boundary elevation ``[W]`` (radians, in ``(-pi/2, 0)``) of each column."""
     _, r = boundary_points(space, pano, width)
-    return np.arctan2(-float(pano.camera_height), r)
+    return boundary_from_floor_range(r, pano.camera_height)
 
 
 def pair_labels(
@@ -147,7 +149,7 @@ def pair_labels(
     segments = _segments(space)
     points, r = _hits(segments, _pose(pano_i), _check_width(width))
     covis, corr = _covis_corr(segments, points, _pose(pano_j), eps)
-    return PairLabels(np.arctan2(-float(pano_i.camera_height), r), covis, corr)
+    return PairLabels(boundary_from_floor_range(r, pano_i.camera_height), covis, corr)
 
 
 def covis_score(space: SpaceLike, pano_i: PanoLike, pano_j: PanoLike, width: int) -> float:

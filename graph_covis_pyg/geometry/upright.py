@@ -8,7 +8,7 @@ rotation about the vertical by ``yaw`` and a horizontal translation
 * A *bearing* is a unit vector ``[3]`` in a panorama's camera frame: the pano frame's x/y axes
   (floor plane), z up, origin at the camera centre. The pixel ``(u, v)`` of an equirectangular
   image looks along ``(-sin az cos el, cos az cos el, sin el)`` with ``az`` its column's
-  azimuth and ``el`` its row's elevation (:func:`bearings_from_pixels`).
+  azimuth and ``el`` its row's elevation (:func:`~.frames.bearings_from_pixels`).
 * ``yaw`` and ``phi`` are those of the planar pose ``i_T_j = (s cos phi, s sin phi, yaw)``,
   which maps points of ``j``'s frame into ``i``'s: ``p_i = R(yaw) p_j + t``. So
   ``direction = (cos phi, sin phi)`` is the position of camera ``j`` in ``i``'s pano frame,
@@ -32,12 +32,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .frames import column_to_azimuth, rot2, row_to_elevation, wrap_angle
+from .frames import bearing_angles, rot2, wrap_angle
 from .robust import ransac
 
 __all__ = [
     "UprightPose",
-    "bearings_from_pixels",
     "solve_upright_minimal",
     "upright_residuals",
     "upright_cheirality",
@@ -55,33 +54,6 @@ _UNIT_CIRCLE_TOL = 1e-3
 # ----------------------------------------------------------------------------
 # Bearings
 # ----------------------------------------------------------------------------
-def bearings_from_pixels(uv: np.ndarray, width: int, height: int, *, pixel_center: float = 0.5) -> np.ndarray:
-    """Unit bearings ``[M, 3]`` of equirectangular pixel coordinates.
-
-    Args:
-        uv: ``[M, 2]`` continuous pixel coordinates ``(u, v)`` (column, row; pixels). With the
-            default ``pixel_center=0.5`` they follow :mod:`~.frames`: the left/top image edge
-            is at 0 and the centre of pixel ``k`` at ``k + 0.5``.
-        width, height: image size (pixels), ``width == 2 * height`` for a full panorama.
-        pixel_center: coordinate of the first pixel's centre in ``uv``: pass ``0.0`` for
-            keypoints whose pixel centres sit at integers (many feature detectors). Half a
-            pixel is ``180 / height`` degrees.
-
-    Returns:
-        ``[M, 3]`` unit vectors in the camera frame (x, y floor axes of the pano frame, z up).
-    """
-    uv = np.asarray(uv, dtype=np.float64)
-    if uv.ndim != 2 or uv.shape[1] != 2:
-        raise ValueError(f"bearings_from_pixels: expected uv [M, 2], got shape {list(uv.shape)}")
-    if width <= 0 or height <= 0:
-        raise ValueError(f"bearings_from_pixels: width and height must be positive, got {width}x{height}")
-    shift = 0.5 - float(pixel_center)
-    az = column_to_azimuth(uv[:, 0] + shift, width)
-    el = row_to_elevation(uv[:, 1] + shift, height)
-    c = np.cos(el)
-    return np.stack([-np.sin(az) * c, np.cos(az) * c, np.sin(el)], axis=-1)
-
-
 def _bearings(name: str, f: np.ndarray, n: int | None = None) -> np.ndarray:
     f = np.asarray(f, dtype=np.float64)
     if f.ndim != 2 or f.shape[1] != 3:
@@ -394,7 +366,7 @@ def solve_upright_pose(
 
     Args:
         f_i, f_j: ``[M, 3]`` bearings (normalised here) of ``M`` matches in cameras ``i``, ``j``
-            (e.g. :func:`bearings_from_pixels`); rows with NaN/inf or zero vectors are ignored.
+            (e.g. :func:`~.frames.bearings_from_pixels`); rows with NaN/inf or zero vectors are ignored.
         threshold_deg: inlier threshold on the angular epipolar error (degrees).
         confidence: RANSAC confidence of drawing one all-inlier sample.
         max_iterations: bound on the RANSAC samples.
@@ -554,8 +526,7 @@ def upright_scale_from_floor(
     f_j, ok_j = _normalise(f_j)
     keep = pose.inliers & ok_i & ok_j
     p, g = f_i[keep], _rotate_z(pose.yaw, f_j[keep])
-    angles = [np.arctan2(-p[:, 0], p[:, 1]), np.arcsin(np.clip(p[:, 2], -1, 1)),
-              np.arctan2(-g[:, 0], g[:, 1]), np.arcsin(np.clip(g[:, 2], -1, 1))]
+    angles = [*bearing_angles(p), *bearing_angles(g)]  # az_i, el_i, az_g, el_g
     phi = pose.phi
     log_s, b_i, b_j, sin_par = _floor_scales(*angles, phi, h_i, h_j)
     dep = math.radians(min_depression_deg)

@@ -22,20 +22,18 @@ from .features import (
     EXTRACTORS,
     PROJECTIONS,
     FeatureCache,
-    FeatureExtractor,
     FeatureSettings,
+    KeypointExtractor,
     PanoFeatures,
-    bearings_to_pixels,
     default_cache_dir,
-    pixels_to_bearings,
     require_lightglue,
 )
 from .edges import match_edges, pair_edge
 from .match import Matcher, PairMatches, match_group
 
-__all__ = ["CACHE_DIR_ENV", "EXTRA_HINT", "EXTRACTORS", "PROJECTIONS", "FeatureCache", "FeatureExtractor",
-           "FeatureSettings", "PanoFeatures", "Matcher", "PairMatches", "match_group", "bearings_to_pixels",
-           "default_cache_dir", "pixels_to_bearings", "require_lightglue", "available", "match_edges", "pair_edge"]
+__all__ = ["CACHE_DIR_ENV", "EXTRA_HINT", "EXTRACTORS", "PROJECTIONS", "FeatureCache", "KeypointExtractor",
+           "FeatureSettings", "PanoFeatures", "Matcher", "PairMatches", "match_group", "default_cache_dir",
+           "require_lightglue", "available", "match_edges", "pair_edge"]
 
 
 def available() -> bool:

@@ -1,7 +1,7 @@
 r"""LightGlue matches between every pair of a group of panoramas.
 
 :func:`match_group` extracts (or reads from the cache) every panorama's features once
-(:class:`~graph_covis_pyg.matching.features.FeatureExtractor`) and matches each unordered pair
+(:class:`~graph_covis_pyg.matching.features.KeypointExtractor`) and matches each unordered pair
 ``i < j`` with the LightGlue model trained for that extractor. LightGlue's positional encoding
 sees the keypoints' equirectangular pixel coordinates. A pair's result (:class:`PairMatches`) is
 the matched unit bearings in each camera's own frame and LightGlue's match scores.
@@ -14,7 +14,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .features import FeatureCache, FeatureExtractor, FeatureSettings, PanoFeatures, require_lightglue
+from .features import FeatureCache, FeatureSettings, KeypointExtractor, PanoFeatures, require_lightglue
 
 __all__ = ["PairMatches", "Matcher", "match_group"]
 
@@ -64,7 +64,7 @@ class Matcher:
             cache = FeatureCache()
         elif isinstance(cache, str):
             raise ValueError(f"cache: expected a FeatureCache, 'default' or None, got {cache!r}")
-        self.extractor = FeatureExtractor(settings, cache, device)
+        self.extractor = KeypointExtractor(settings, cache, device)
         self.settings = self.extractor.settings
         self.device = device
         self.filter_threshold = filter_threshold
@@ -80,7 +80,7 @@ class Matcher:
         return self._lightglue
 
     def features(self, image: str | os.PathLike | np.ndarray) -> PanoFeatures:
-        """One panorama's features (:class:`~graph_covis_pyg.matching.features.FeatureExtractor`)."""
+        """One panorama's features (:class:`~graph_covis_pyg.matching.features.KeypointExtractor`)."""
         return self.extractor(image)
 
     def match(self, fi: PanoFeatures, fj: PanoFeatures, i: int = 0, j: int = 1) -> PairMatches:

@@ -103,3 +103,54 @@ def test_zind_local_to_global_is_scaled_ccw_rotation() -> None:
     # Same as the metric pose map with yaw = radians(rotation).
     pose = np.array([t[0], t[1], F.wrap_angle(np.radians(rot_deg))])
     np.testing.assert_allclose(out, F.se2_apply(pose, scale * local), atol=1e-12)
+
+
+def test_bearings_follow_the_column_and_row_conventions() -> None:
+    w, h = 400, 200
+    uv = np.array([[w / 2, h / 2], [w / 4, h / 2], [0.0, h / 2], [w / 2, 0.0], [w / 2, h]])
+    b = F.bearings_from_pixels(uv, w, h)
+    np.testing.assert_allclose(b, [[0, 1, 0], [1, 0, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], atol=1e-12)
+    rng = np.random.default_rng(0)
+    uv = np.column_stack([rng.uniform(0, w, 50), rng.uniform(1, h - 1, 50)])
+    b = F.bearings_from_pixels(uv, w, h)
+    np.testing.assert_allclose(np.linalg.norm(b, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(F.pixels_from_bearings(b, w, h), uv, atol=1e-9)
+    np.testing.assert_allclose(F.pixels_from_bearings(3.0 * b, w, h), uv, atol=1e-9)  # any norm
+    az, el = F.bearing_angles(b)
+    np.testing.assert_allclose(az, F.column_to_azimuth(uv[:, 0], w), atol=1e-12)
+    np.testing.assert_allclose(el, F.row_to_elevation(uv[:, 1], h), atol=1e-12)
+    # The horizontal part of a bearing is the 2-D direction of its azimuth.
+    horiz = b[:, :2] / np.linalg.norm(b[:, :2], axis=1, keepdims=True)
+    np.testing.assert_allclose(horiz, F.azimuth_to_direction(az), atol=1e-12)
+    # Detector keypoints with integer pixel centres are half a pixel off.
+    np.testing.assert_allclose(F.bearings_from_pixels(uv - 0.5, w, h, pixel_center=0.0), b, atol=1e-12)
+    with pytest.raises(ValueError, match=r"uv \[M, 2\]"):
+        F.bearings_from_pixels(np.zeros(4), w, h)
+
+
+def test_boundary_and_floor_range_are_inverse() -> None:
+    h = 1.6
+    r = np.array([0.5, 1.6, 4.0, 30.0, np.nan])
+    b = F.boundary_from_floor_range(r, h)
+    np.testing.assert_allclose(b[:4], -np.arctan(h / r[:4]), atol=1e-15)
+    assert b[1] == pytest.approx(-np.pi / 4) and np.isnan(b[4])
+    np.testing.assert_allclose(F.floor_range_from_boundary(b, h)[:4], r[:4], rtol=1e-12)
+    # Beyond max_range, at or above the horizon, at the nadir or NaN: no floor point.
+    np.testing.assert_allclose(F.floor_range_from_boundary(b, h, max_range=10.0)[:3], r[:3], rtol=1e-12)
+    assert np.isnan(F.floor_range_from_boundary(b, h, max_range=10.0)[3])
+    assert np.isnan(F.floor_range_from_boundary(np.array([0.0, 0.1, -np.pi / 2, np.nan]), h)).all()
+
+
+def test_angle_error_wraps_and_matches_its_torch_twin() -> None:
+    torch = pytest.importorskip("torch")
+    a = np.radians([179.0, -179.0, 10.0, 180.0, -90.0])
+    b = np.radians([-179.0, 179.0, -350.0, -180.0, 90.0])
+    np.testing.assert_allclose(np.degrees(F.angle_error(a, b)), [2.0, 2.0, 0.0, 0.0, 180.0], atol=1e-9)
+    twin = F.angle_error_torch(torch.tensor(a), torch.tensor(b)).numpy()
+    np.testing.assert_allclose(twin, F.angle_error(a, b), atol=1e-12)
+    # The column that holds an azimuth, on tensors, agrees with azimuth_to_column.
+    az = np.random.default_rng(1).uniform(-np.pi, np.pi, 200)
+    idx = F.azimuth_to_column_index_torch(torch.tensor(az), 64).numpy()
+    np.testing.assert_array_equal(idx, np.floor(F.azimuth_to_column(az, 64)).astype(np.int64))
+    edge = F.azimuth_to_column_index_torch(torch.tensor([-np.pi, np.pi, np.pi - 1e-9], dtype=torch.float64), 64).numpy()
+    np.testing.assert_array_equal(edge, [0, 0, 63])

@@ -8,6 +8,7 @@ import pytest
 
 from graph_covis_pyg.geometry.frames import (
     azimuth_to_column,
+    bearings_from_pixels,
     direction_to_azimuth,
     elevation_to_row,
     se2_apply,
@@ -16,7 +17,6 @@ from graph_covis_pyg.geometry.frames import (
 )
 from graph_covis_pyg.geometry.upright import (
     UprightPose,
-    bearings_from_pixels,
     refine_upright,
     solve_upright_minimal,
     solve_upright_pose,

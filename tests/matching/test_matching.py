@@ -17,9 +17,7 @@ from graph_covis_pyg.matching import (  # noqa: E402
     FeatureCache,
     FeatureSettings,
     Matcher,
-    bearings_to_pixels,
     match_edges,
-    pixels_to_bearings,
 )
 from graph_covis_pyg.matching.features import _cube_faces  # noqa: E402
 
@@ -44,19 +42,6 @@ def _read(path: Path) -> np.ndarray:
 
     with Image.open(path) as im:
         return np.asarray(im.convert("RGB"))
-
-
-def test_bearings_follow_the_frames_convention() -> None:
-    w, h = 400, 200
-    uv = np.array([[w / 2, h / 2], [w / 4, h / 2], [0.0, h / 2], [w / 2, 0.0], [w / 2, h]])
-    b = pixels_to_bearings(uv, w, h)
-    np.testing.assert_allclose(b, [[0, 1, 0], [1, 0, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], atol=1e-12)
-    rng = np.random.default_rng(0)
-    uv = np.column_stack([rng.uniform(0, w, 50), rng.uniform(1, h - 1, 50)])
-    np.testing.assert_allclose(bearings_to_pixels(pixels_to_bearings(uv, w, h), w, h), uv, atol=1e-9)
-    from graph_covis_pyg.geometry.upright import bearings_from_pixels
-
-    np.testing.assert_allclose(pixels_to_bearings(uv, w, h), bearings_from_pixels(uv, w, h), atol=1e-12)
 
 
 def test_cube_faces_cover_the_sphere_unmirrored() -> None:
