@@ -10,9 +10,9 @@ noise, deterministic by seed); the roll augmentation happens after it, on the ca
 
 Typical use::
 
-    psi = FeatureExtractor(**FeatureConfig(backbone="efficientnet_lite0", first_stage="layer2",
-                                           last_stage="layer3", image_height=128,
-                                           pretrained=True, freeze_trunk=True).to_dict())
+    psi = FeatureExtractor.from_config(FeatureConfig(backbone="efficientnet_lite0", first_stage="layer2",
+                                                     last_stage="layer3", image_height=128,
+                                                     pretrained=True, freeze_trunk=True))
     cache = TrunkFeatureCache(psi, "~/gcv-cache/lite0", num_variants=4, seed=0)
     cache.build(all_image_paths)                      # optional: precompute, batched
     taps = stack_taps([cache.sample(p, variant=v, shift=s) for p, v, s in batch])

@@ -105,7 +105,7 @@ class CoVisPose(nn.Module):
         self.cfg = cfg if cfg is not None else CoVisPoseConfig.preset("cpu")
         c, d = self.cfg, self.cfg.d_model
         self.num_columns = c.feature.num_columns
-        self.features = FeatureExtractor(**c.feature.to_dict(), backbone_weights=backbone_weights)
+        self.features = FeatureExtractor.from_config(c.feature, backbone_weights=backbone_weights)
         self.segment_embedding = nn.Embedding(2, d)
         self.layers = nn.ModuleList(
             _encoder_layer(d, c.nhead, c.dim_feedforward, c.dropout, c.norm_first)

@@ -42,7 +42,7 @@ class GraphCoVis(nn.Module):
         self.cfg = cfg if cfg is not None else GraphCoVisConfig.preset("cpu")
         c, d = self.cfg, self.cfg.d_model
         self.num_columns = c.feature.num_columns
-        self.features = FeatureExtractor(**c.feature.to_dict(), backbone_weights=backbone_weights)
+        self.features = FeatureExtractor.from_config(c.feature, backbone_weights=backbone_weights)
         self.node_embedding = nn.Embedding(c.max_nodes, d)
         self.segment_embedding = nn.Embedding(2, d)
         self.convs = nn.ModuleList(

@@ -11,6 +11,7 @@ from graph_covis_pyg.data.feature_cache import (
     photometric_variant,
     stack_taps,
 )
+from graph_covis_pyg.models.config import FeatureConfig
 from graph_covis_pyg.nn.features import FeatureExtractor, roll_trunk_features
 
 pytest.importorskip("timm")
@@ -20,8 +21,8 @@ H = 64
 
 def _psi(seed: int = 0, **kw) -> FeatureExtractor:
     torch.manual_seed(seed)
-    args = dict(backbone="efficientnet_lite0", first_stage="layer2", last_stage="layer3", image_height=H,
-                num_columns=32, num_layers=1, freeze_trunk=True)
+    args = dict(FeatureConfig().to_dict(), backbone="efficientnet_lite0", first_stage="layer2",
+                last_stage="layer3", image_height=H, num_columns=32, num_layers=1, freeze_trunk=True)
     args.update(kw)
     return FeatureExtractor(**args).eval()
 

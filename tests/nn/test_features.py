@@ -25,7 +25,7 @@ def _small(**kw) -> FeatureExtractor:
 
 def test_cpu_preset_shape_and_uint8_equals_float():
     cfg = FeatureConfig.preset("cpu")
-    m = FeatureExtractor(**cfg.to_dict()).eval()
+    m = FeatureExtractor.from_config(cfg).eval()
     img = _images(2, cfg.image_height)
     with torch.no_grad():
         out = m(img)
@@ -37,7 +37,7 @@ def test_cpu_preset_shape_and_uint8_equals_float():
 
 def test_paper_preset_shape():
     cfg = FeatureConfig.preset("paper")
-    m = FeatureExtractor(**cfg.to_dict()).eval()
+    m = FeatureExtractor.from_config(cfg).eval()
     with torch.no_grad():
         out = m(_images(1, cfg.image_height))
     assert out.shape == (1, 256, 256)
@@ -138,9 +138,9 @@ def test_load_backbone_weights(tmp_path):
 
 def test_bad_arguments_raise():
     with pytest.raises(ValueError, match="backbone"):
-        FeatureExtractor(backbone="vgg16")
+        _small(backbone="vgg16")
     with pytest.raises(ValueError, match="last_stage"):
-        FeatureExtractor(last_stage="layer5")
+        _small(last_stage="layer5")
 
 
 def test_wrap_pad_width_equals_circular_pad_and_keeps_channels_last():
@@ -222,4 +222,25 @@ def test_first_stage_selects_taps_and_keeps_state_dict_keys():
     keys = set(_small().state_dict())
     assert {"trunk.conv1.weight", "trunk.layer1.0.conv1.weight", "height_compression.2.0.weight"} <= keys
     with pytest.raises(ValueError, match="first_stage"):
-        FeatureExtractor(first_stage="layer4", last_stage="layer3")
+        _small(first_stage="layer4", last_stage="layer3")
+
+
+def test_from_config_is_the_one_source_of_defaults():
+    with pytest.raises(TypeError):
+        FeatureExtractor()  # no defaults of its own: they live in FeatureConfig
+    cfg = FeatureConfig.preset("cpu")
+    torch.manual_seed(0)
+    m = FeatureExtractor.from_config(cfg)
+    torch.manual_seed(0)
+    same = FeatureExtractor(**cfg.to_dict())
+    for (k, a), (k2, b) in zip(m.state_dict().items(), same.state_dict().items()):
+        assert k == k2
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert (m.backbone_name, m.first_stage) == (cfg.backbone, cfg.first_stage)
+    from graph_covis_pyg.models.config import CoVisPoseConfig
+    from graph_covis_pyg.models.covispose import CoVisPose
+
+    model_cfg = CoVisPoseConfig.from_dict({"feature": {"image_height": 64, "num_columns": 16, "num_layers": 1}})
+    feats = CoVisPose(model_cfg).features
+    ref = FeatureExtractor.from_config(model_cfg.feature)
+    assert {k: v.shape for k, v in feats.state_dict().items()} == {k: v.shape for k, v in ref.state_dict().items()}
