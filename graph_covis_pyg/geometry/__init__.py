@@ -40,7 +40,7 @@ from .labels import (
     pair_labels,
     pair_score_matrix,
 )
-from .raycast import VISIBILITY_EPS, cast_rays, polygon_segments, segment_visible
+from .raycast import VISIBILITY_EPS, cast_rays, first_hits, polygon_segments, segment_visible
 from .upright import (
     UprightPose,
     solve_upright_minimal,
@@ -77,6 +77,7 @@ __all__ = [
     "VISIBILITY_EPS",
     "polygon_segments",
     "cast_rays",
+    "first_hits",
     "segment_visible",
     "CONNECTED_THRESHOLD",
     "SpaceLike",

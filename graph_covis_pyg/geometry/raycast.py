@@ -69,9 +69,10 @@ def polygon_segments(walls: np.ndarray, occluders: Sequence[np.ndarray] = ()) ->
 
 def _intersect(
     origins: np.ndarray, dirs: np.ndarray, segments: np.ndarray, eps: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Line parameter ``t [R, S]`` (units of ``|dirs|``) of each ray/segment crossing and
-    whether the crossing lies on the ``eps``-padded closed segment, ``hit [R, S]``."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Line parameter ``t [R, S]`` (units of ``|dirs|``) of each ray/segment crossing, its
+    position ``s [R, S]`` along the segment (0 at its start, 1 at its end) and whether the
+    crossing lies on the ``eps``-padded closed segment, ``hit [R, S]``."""
     # Components as [R, 1] and [1, S] arrays: no [R, S, 2] temporaries.
     ex = segments[None, :, 1, 0] - segments[None, :, 0, 0]
     ey = segments[None, :, 1, 1] - segments[None, :, 0, 1]
@@ -86,7 +87,44 @@ def _intersect(
     s = (aox * dy - aoy * dx) / safe
     pad = eps / seg_len  # [1, S]: eps metres along each segment
     hit = ~parallel & (s >= -pad) & (s <= 1.0 + pad)
-    return t, hit
+    return t, s, hit
+
+
+def first_hits(
+    origins: np.ndarray, dirs: np.ndarray, segments: np.ndarray, t_min: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First hit of each ray ``origins + t * dirs`` (``t > t_min``) on the segments, and where
+    on its segment the hit lies.
+
+    Args:
+        origins: ``[R, 2]`` ray origins (metres).
+        dirs: ``[R, 2]`` directions; unit vectors make ``t`` a distance in metres.
+        segments: ``[S, 2, 2]`` from :func:`polygon_segments` (or any ``(start, end)`` pairs of
+            non-zero length; ``seg_id`` indexes them).
+        t_min: smallest accepted ``t`` (so a ray leaving a wall does not hit it at 0).
+
+    Returns:
+        ``t [R]`` (``inf`` where the ray hits nothing), ``seg_id [R]`` (int64, the index of the
+        first segment hit, ``-1`` where none) and ``along [R]``: the hit's position along that
+        segment, 0 at its start and 1 at its end (up to the vertex padding below 0 or above 1;
+        NaN where none). A ray through a shared vertex reports either segment; ``t`` is the same.
+    """
+    origins, dirs = _as_points(origins, "origins"), _as_points(dirs, "dirs")
+    segments = _as_segments(segments)
+    if len(origins) != len(dirs):
+        raise ValueError(f"origins and dirs differ in length: {len(origins)} vs {len(dirs)}")
+    if len(segments) == 0:
+        n = len(origins)
+        return np.full(n, np.inf), np.full(n, -1, dtype=np.int64), np.full(n, np.nan)
+    # A nanometre of padding so that a ray through a shared vertex cannot slip between the
+    # two segments by rounding (it would then escape the room).
+    t, s, hit = _intersect(origins, dirs, segments, eps=_VERTEX_PAD)
+    t = np.where(hit & (t > t_min), t, np.inf)
+    seg_id = np.argmin(t, axis=1)
+    t_first = np.take_along_axis(t, seg_id[:, None], axis=1)[:, 0]
+    along = np.take_along_axis(s, seg_id[:, None], axis=1)[:, 0]
+    found = np.isfinite(t_first)
+    return t_first, np.where(found, seg_id, -1).astype(np.int64), np.where(found, along, np.nan)
 
 
 def cast_rays(
@@ -102,22 +140,10 @@ def cast_rays(
 
     Returns:
         ``t [R]`` (``inf`` where the ray hits nothing) and ``seg_id [R]`` (int64, the index of
-        the first segment hit, ``-1`` where none). A ray through a shared vertex reports either
-        segment; ``t`` is the same.
+        the first segment hit, ``-1`` where none), as :func:`first_hits`.
     """
-    origins, dirs = _as_points(origins, "origins"), _as_points(dirs, "dirs")
-    segments = _as_segments(segments)
-    if len(origins) != len(dirs):
-        raise ValueError(f"origins and dirs differ in length: {len(origins)} vs {len(dirs)}")
-    if len(segments) == 0:
-        return np.full(len(origins), np.inf), np.full(len(origins), -1, dtype=np.int64)
-    # A nanometre of padding so that a ray through a shared vertex cannot slip between the
-    # two segments by rounding (it would then escape the room).
-    t, hit = _intersect(origins, dirs, segments, eps=_VERTEX_PAD)
-    t = np.where(hit & (t > t_min), t, np.inf)
-    seg_id = np.argmin(t, axis=1)
-    t_first = np.take_along_axis(t, seg_id[:, None], axis=1)[:, 0]
-    return t_first, np.where(np.isfinite(t_first), seg_id, -1).astype(np.int64)
+    t, seg_id, _ = first_hits(origins, dirs, segments, t_min)
+    return t, seg_id
 
 
 def segment_visible(
@@ -147,7 +173,7 @@ def segment_visible(
         return np.ones(len(p_from), dtype=bool)
     d = p_to - p_from
     length = np.linalg.norm(d, axis=-1)  # [R]
-    t, hit = _intersect(p_from, d, segments, eps)  # t in units of the sight line's length
+    t, _, hit = _intersect(p_from, d, segments, eps)  # t in units of the sight line's length
     dist = t * length[:, None]  # metres from p_from
     blocked = hit & (dist > eps) & (dist < length[:, None] - eps)
     return ~np.any(blocked, axis=1)

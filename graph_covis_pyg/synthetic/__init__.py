@@ -7,7 +7,9 @@ procedurally generated unfurnished homes as ZInD tours (``<tour>/zind_data.json`
 
 * :mod:`.layouts`: spaces (rectangles, L, T, U, some with 135° corners), occluders, doors,
   windows and camera poses, in metres;
-* :mod:`.render`: vectorised numpy ray casting of textured equirectangular panoramas;
+* :mod:`.render`: textured equirectangular panoramas (the default ``"basic"`` style);
+  :mod:`.materials`, :mod:`.shading` and :mod:`.photo` the opt-in ``"real"`` style; both cast
+  their column rays with :mod:`.columns` (the labels' ray caster) and share :mod:`.texture`;
 * :mod:`.writer`: ZInD JSON and JPEG files, one tour written atomically;
 * :mod:`.generate`: homes -> dataset folder, partition and co-visibility statistics.
 

@@ -34,14 +34,8 @@ from tqdm import tqdm
 
 from .layouts import HomeLayout, sample_home
 from .materials import RealScene, build_real_scene, sample_real_home_style
-from .render import (
-    RenderScene,
-    build_scene,
-    check_style,
-    render_panorama,
-    render_real_panorama,
-    sample_home_style,
-)
+from .render import RenderScene, build_scene, check_style, render_panorama, sample_home_style
+from .shading import render_real_panorama
 from .writer import TMP_PREFIX, encode_jpeg, pano_ids, write_json_atomic, write_tour
 
 #: Version of the generator's output; bump it whenever the output of a given seed changes

@@ -20,10 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .columns import DOOR, OCCLUDER_ARC_OFFSET, WINDOW, opening_arrays
 from .layouts import SpaceLayout, points_in_polygon
-from .render import _DOOR as DOOR
-from .render import _OCCLUDER_ARC_OFFSET, _frac, _hash01, _hsv, _opening_arrays, _sin
-from .render import _WINDOW as WINDOW
+from .texture import frac, hash01, hsv, stable_sin
 
 # Floors.
 CARPET, PLANKS, TILES = range(3)
@@ -103,24 +102,24 @@ class RealScene:
 def sample_real_home_style(rng: np.random.Generator) -> RealHomeStyle:
     """Paint, ceiling, woodwork, cabinets and the home's floors (mostly light warm paints)."""
     if rng.random() < 0.75:  # warm off-whites and beiges
-        paint = _hsv(rng.uniform(0.07, 0.15), rng.uniform(0.03, 0.16), rng.uniform(0.78, 0.93))
+        paint = hsv(rng.uniform(0.07, 0.15), rng.uniform(0.03, 0.16), rng.uniform(0.78, 0.93))
     else:  # light greys, cool tints
-        paint = _hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.08), rng.uniform(0.7, 0.92))
-    ceiling = _hsv(rng.uniform(0.06, 0.15), rng.uniform(0.0, 0.05), rng.uniform(0.85, 0.95))
-    wood_trim = _hsv(rng.uniform(0.055, 0.095), rng.uniform(0.5, 0.8), rng.uniform(0.45, 0.78))
-    white_trim = _hsv(rng.uniform(0.08, 0.14), rng.uniform(0.0, 0.06), rng.uniform(0.86, 0.96))
+        paint = hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.08), rng.uniform(0.7, 0.92))
+    ceiling = hsv(rng.uniform(0.06, 0.15), rng.uniform(0.0, 0.05), rng.uniform(0.85, 0.95))
+    wood_trim = hsv(rng.uniform(0.055, 0.095), rng.uniform(0.5, 0.8), rng.uniform(0.45, 0.78))
+    white_trim = hsv(rng.uniform(0.08, 0.14), rng.uniform(0.0, 0.06), rng.uniform(0.86, 0.96))
     trim = wood_trim if rng.random() < 0.5 else white_trim
     door = wood_trim * np.float32(rng.uniform(0.9, 1.05)) if rng.random() < 0.6 else white_trim
     if rng.random() < 0.6:
-        cabinet = _hsv(rng.uniform(0.05, 0.1), rng.uniform(0.45, 0.8), rng.uniform(0.35, 0.75))
+        cabinet = hsv(rng.uniform(0.05, 0.1), rng.uniform(0.45, 0.8), rng.uniform(0.35, 0.75))
     else:
-        cabinet = _hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.1), rng.uniform(0.3, 0.95))
-    counter = _hsv(rng.uniform(0.05, 0.15), rng.uniform(0.0, 0.2), rng.uniform(0.35, 0.9))
-    carpet = _hsv(rng.uniform(0.05, 0.14), rng.uniform(0.03, 0.25), rng.uniform(0.3, 0.62))
+        cabinet = hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.1), rng.uniform(0.3, 0.95))
+    counter = hsv(rng.uniform(0.05, 0.15), rng.uniform(0.0, 0.2), rng.uniform(0.35, 0.9))
+    carpet = hsv(rng.uniform(0.05, 0.14), rng.uniform(0.03, 0.25), rng.uniform(0.3, 0.62))
     if rng.random() < 0.6:  # brown wood / laminate
-        wood = _hsv(rng.uniform(0.05, 0.1), rng.uniform(0.3, 0.7), rng.uniform(0.25, 0.62))
+        wood = hsv(rng.uniform(0.05, 0.1), rng.uniform(0.3, 0.7), rng.uniform(0.25, 0.62))
     else:  # grey vinyl planks
-        wood = _hsv(rng.uniform(0.05, 0.12), rng.uniform(0.03, 0.15), rng.uniform(0.3, 0.6))
+        wood = hsv(rng.uniform(0.05, 0.12), rng.uniform(0.03, 0.15), rng.uniform(0.3, 0.6))
     return RealHomeStyle(
         paint=paint, ceiling=ceiling, trim=trim, door=np.clip(door, 0, 1).astype(np.float32),
         cabinet=cabinet, counter=counter, baseboard_height=float(rng.uniform(0.07, 0.14)),
@@ -136,7 +135,7 @@ def _segments(space: SpaceLayout) -> tuple[np.ndarray, ...]:
         q = np.roll(p, -1, axis=0)
         e = q - p
         lengths = np.linalg.norm(e, axis=1)
-        offset = 0.0 if k == 0 else _OCCLUDER_ARC_OFFSET * k
+        offset = 0.0 if k == 0 else OCCLUDER_ARC_OFFSET * k
         left = np.stack([-e[:, 1], e[:, 0]], 1) / lengths[:, None]
         # Walls are counter-clockwise seen from inside (left normal); occluders from outside.
         normals.append(left if k == 0 else -left)
@@ -163,7 +162,7 @@ def build_real_scene(space: SpaceLayout, home: RealHomeStyle, rng: np.random.Gen
     accent = rng.random(num) < 0.08
     accent[num_walls:] = False
     if accent.any():
-        paint[accent] = _hsv(rng.uniform(0, 1), rng.uniform(0.1, 0.35), rng.uniform(0.5, 0.85))
+        paint[accent] = hsv(rng.uniform(0, 1), rng.uniform(0.1, 0.35), rng.uniform(0.5, 0.85))
     paint = paint * rng.uniform(0.97, 1.03, (num, 1)).astype(np.float32)
 
     # Kitchen counter runs: walls without doors, windows only above the counter.
@@ -179,7 +178,7 @@ def build_real_scene(space: SpaceLayout, home: RealHomeStyle, rng: np.random.Gen
         if o.kind == "window":
             upper[o.segment] = False
 
-    op_seg, op_a, op_z, op_kind_a = _opening_arrays(space, seg_arc0)
+    op_seg, op_a, op_z, op_kind_a = opening_arrays(space, seg_arc0)
     win_c, win_n, win_area = [], [], []
     for o in space.openings:
         if o.kind == "window":
@@ -199,7 +198,7 @@ def build_real_scene(space: SpaceLayout, home: RealHomeStyle, rng: np.random.Gen
         floor_kind, floor_base = PLANKS, home.wood
     else:
         floor_kind = TILES
-        floor_base = _hsv(rng.uniform(0.05, 0.15), rng.uniform(0.0, 0.2), rng.uniform(0.5, 0.9))
+        floor_base = hsv(rng.uniform(0.05, 0.15), rng.uniform(0.0, 0.2), rng.uniform(0.5, 0.9))
     floor_base = np.asarray(floor_base, dtype=np.float32)
     floor_alt = np.clip(floor_base * rng.uniform(0.5, 0.8), 0, 1).astype(np.float32)
     floor_period = {CARPET: 1.0, PLANKS: rng.uniform(0.12, 0.22), TILES: rng.uniform(0.3, 0.6)}[floor_kind]
@@ -254,8 +253,8 @@ def wall_albedo(scene: RealScene, seg: np.ndarray, a: np.ndarray, z: np.ndarray)
     """Painted-wall albedo ``[N, 3]`` on segments ``seg [N]`` at arc ``a`` and height ``z``
     (metres): the segment's paint with faint low-frequency unevenness and orange-peel grain."""
     key = scene.wall_key[seg]
-    low = np.float32(0.015) * _sin(a * np.float32(0.9) + z * np.float32(0.5) + (key % 97).astype(np.float32))
-    fine = _hash01(np.floor(a * 60), np.floor(z * 60), key) - np.float32(0.5)
+    low = np.float32(0.015) * stable_sin(a * np.float32(0.9) + z * np.float32(0.5) + (key % 97).astype(np.float32))
+    fine = hash01(np.floor(a * 60), np.floor(z * 60), key) - np.float32(0.5)
     return scene.paint[seg] * (1 + low + np.float32(0.025) * fine)[:, None]
 
 
@@ -267,30 +266,30 @@ def floor_albedo(scene: RealScene, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     base = scene.floor_base
     if scene.floor_kind == PLANKS:
         row = np.floor(v / p)
-        shifted = u / np.float32(1.2) + _hash01(row, row, key)
+        shifted = u / np.float32(1.2) + hash01(row, row, key)
         board = np.floor(shifted)
-        seam = (_frac(v / p) < 0.04) | (_frac(shifted) < 0.008)
-        grain = _sin(np.float32(2 * np.pi) * (v * 11 + _sin(u * 2.3 + board) * 0.7))
-        gain = 0.85 + 0.3 * _hash01(row, board, key + 1) + 0.06 * grain
+        seam = (frac(v / p) < 0.04) | (frac(shifted) < 0.008)
+        grain = stable_sin(np.float32(2 * np.pi) * (v * 11 + stable_sin(u * 2.3 + board) * 0.7))
+        gain = 0.85 + 0.3 * hash01(row, board, key + 1) + 0.06 * grain
         colour = base[None] * gain[:, None]
         colour[seam] = scene.floor_alt
     elif scene.floor_kind == TILES:
         iu, iv = np.floor(u / p), np.floor(v / p)
-        grout = (_frac(u / p) < 0.02) | (_frac(v / p) < 0.02)
-        gain = 0.93 + 0.14 * _hash01(iu, iv, key)
+        grout = (frac(u / p) < 0.02) | (frac(v / p) < 0.02)
+        gain = 0.93 + 0.14 * hash01(iu, iv, key)
         colour = base[None] * gain[:, None]
         colour[grout] = scene.floor_alt
     else:  # carpet: fine pile noise at two scales
-        n1 = _hash01(np.floor(u * 70), np.floor(v * 70), key) - np.float32(0.5)
-        n2 = _hash01(np.floor(u * 12), np.floor(v * 12), key + 7) - np.float32(0.5)
+        n1 = hash01(np.floor(u * 70), np.floor(v * 70), key) - np.float32(0.5)
+        n2 = hash01(np.floor(u * 12), np.floor(v * 12), key + 7) - np.float32(0.5)
         colour = base[None] * (1 + np.float32(0.12) * n1 + np.float32(0.05) * n2)[:, None]
-    low = 0.04 * _sin(u * 0.8 + 1.3) * _sin(v * 0.6 + 0.4)
+    low = 0.04 * stable_sin(u * 0.8 + 1.3) * stable_sin(v * 0.6 + 0.4)
     return colour * (1 + low.astype(np.float32))[:, None]
 
 
 def ceiling_albedo(scene: RealScene, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Textured white ceiling albedo ``[N, 3]`` at world points ``(x, y) [N]`` (metres)."""
-    fine = _hash01(np.floor(x * 40), np.floor(y * 40), scene.floor_key + 3) - np.float32(0.5)
+    fine = hash01(np.floor(x * 40), np.floor(y * 40), scene.floor_key + 3) - np.float32(0.5)
     return scene.home.ceiling[None] * (1 + np.float32(0.04) * fine)[:, None]
 
 
@@ -299,9 +298,9 @@ def cabinet_albedo(scene: RealScene, a: np.ndarray, z: np.ndarray, bottom: float
     ``a`` and height ``z`` (metres) of a cabinet box starting at ``bottom``."""
     zl = z - np.float32(bottom)
     col = np.repeat(scene.home.cabinet[None], len(a), 0)
-    gap = (_frac(a / np.float32(0.5)) < 0.03) | (np.abs(zl - 0.62) < 0.012)
+    gap = (frac(a / np.float32(0.5)) < 0.03) | (np.abs(zl - 0.62) < 0.012)
     col[gap] *= np.float32(0.45)
     if bottom == 0.0:
         col[zl < 0.1] *= np.float32(0.25)  # toe kick in shadow
-    grain = _sin(z * np.float32(40) + _sin(a * np.float32(3)) * 2)
+    grain = stable_sin(z * np.float32(40) + stable_sin(a * np.float32(3)) * 2)
     return col * (1 + np.float32(0.04) * grain)[:, None]

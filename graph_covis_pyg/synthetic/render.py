@@ -6,9 +6,10 @@ elevation ``e`` then sees the wall at height ``z = h + r tan e`` when ``0 <= z <
 height ``h``, ceiling height ``C``), else the floor (``z < 0``: the elevation ray meets the plane
 ``z = 0`` at horizontal distance ``h / tan(-e)``) or the ceiling (``(C - h) / tan e``). Pixel
 centres are sampled once (nearest, no anti-aliasing). Column azimuths and row elevations come
-from :mod:`graph_covis_pyg.geometry.frames`, so the image follows ZInD's conventions: the
-floor-wall boundary of column ``u`` is at elevation ``atan2(-h, r)`` exactly as in the SPEC's
-labels, which this module computes with its own ray caster (the tests compare the two).
+from :mod:`graph_covis_pyg.geometry.frames` and the column rays are cast by the dense labels' own
+ray caster (:func:`.columns.cast_columns`, :mod:`graph_covis_pyg.geometry.raycast`), so the image
+follows ZInD's conventions and the floor-wall boundary of column ``u`` is at elevation
+``atan2(-h, r)`` exactly as in the labels (the tests compare the two).
 
 Textures are anchored in the world so that a wall looks the same from every camera: walls (and
 occluder faces) use ``(arc length along their polygon, height z)``, floor and ceiling the world
@@ -19,21 +20,27 @@ trim have one colour per home. Each panorama gets its own exposure, white balanc
 sensor noise, so colour constancy across views is approximate, as in real captures.
 
 This is the default ``"basic"`` style (:data:`RENDER_STYLES`); the opt-in ``"real"`` style
-(:func:`render_real_panorama`: :mod:`.materials`, :mod:`.shading`, :mod:`.photo`) casts the
-same rays and looks closer to real captures.
+(:func:`.shading.render_real_panorama`: :mod:`.materials`, :mod:`.shading`, :mod:`.photo`) casts
+the same rays and looks closer to real captures.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..geometry.frames import azimuth_to_direction, column_azimuths, row_to_elevation
+from .columns import (
+    DOOR,
+    OCCLUDER_ARC_OFFSET,
+    WINDOW,
+    cast_columns,
+    column_openings,
+    opening_arrays,
+    row_tangents,
+    wall_heights,
+)
 from .layouts import SpaceLayout, points_in_polygon
-
-if TYPE_CHECKING:
-    from .materials import RealScene
+from .texture import frac, hash01, hsv, stable_sin
 
 #: Pixel classes of :func:`render_classes`.
 FLOOR, WALL, CEILING = 0, 1, 2
@@ -42,10 +49,6 @@ FLOOR, WALL, CEILING = 0, 1, 2
 _PLAIN, _STRIPES, _BRICK, _PANELS, _WAINSCOT = range(5)
 # Floors.
 _PLANKS, _TILES, _CARPET = range(3)
-# Arc coordinate offset of the k-th occluder, so that its faces never share texture
-# coordinates with the walls (whose arc length is < 100 m).
-_OCCLUDER_ARC_OFFSET = 1000.0
-_DOOR, _WINDOW = 0, 1
 
 
 # ----------------------------------------------------------------------------
@@ -80,7 +83,7 @@ class RenderScene:
     op_seg: np.ndarray  # [D] segment of each door / window
     op_a: np.ndarray  # [D, 2] arc coordinates (start, end)
     op_z: np.ndarray  # [D, 2] metres (bottom, top)
-    op_kind: np.ndarray  # [D] _DOOR or _WINDOW
+    op_kind: np.ndarray  # [D] DOOR or WINDOW
     style: HomeStyle
     floor_kind: int
     floor_base: np.ndarray  # [3]
@@ -94,40 +97,16 @@ class RenderScene:
     ceiling_height: float
 
 
-def _hsv(h: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """HSV (each ``[...]`` in ``[0, 1]``) to RGB ``[..., 3]`` float32."""
-    h, s, v = np.broadcast_arrays(np.asarray(h, float), np.asarray(s, float), np.asarray(v, float))
-    k = np.stack([(5 + h * 6) % 6, (3 + h * 6) % 6, (1 + h * 6) % 6], -1)
-    rgb = v[..., None] - v[..., None] * s[..., None] * np.clip(np.minimum(k, 4 - k), 0, 1)
-    return rgb.astype(np.float32)
-
-
 def sample_home_style(rng: np.random.Generator) -> HomeStyle:
     """Trim, door colour and baseboard height of one home."""
     if rng.random() < 0.7:  # painted trim, nearly white
-        trim = _hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.08), rng.uniform(0.88, 0.97))
+        trim = hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.08), rng.uniform(0.88, 0.97))
     else:  # stained wood
-        trim = _hsv(rng.uniform(0.05, 0.1), rng.uniform(0.4, 0.7), rng.uniform(0.25, 0.45))
-    door = _hsv(rng.uniform(0.04, 0.12), rng.uniform(0.3, 0.7), rng.uniform(0.3, 0.75))
+        trim = hsv(rng.uniform(0.05, 0.1), rng.uniform(0.4, 0.7), rng.uniform(0.25, 0.45))
+    door = hsv(rng.uniform(0.04, 0.12), rng.uniform(0.3, 0.7), rng.uniform(0.3, 0.75))
     if rng.random() < 0.4:
-        door = _hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.15), rng.uniform(0.75, 0.95))
+        door = hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.15), rng.uniform(0.75, 0.95))
     return HomeStyle(trim=trim, door=door, baseboard_height=float(rng.uniform(0.08, 0.12)))
-
-
-def _opening_arrays(
-    space: SpaceLayout, seg_arc0: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``op_seg [D]``, ``op_a [D, 2]`` (arc span), ``op_z [D, 2]`` and ``op_kind [D]``
-    (``_DOOR`` / ``_WINDOW``) of the doors and windows of ``space``."""
-    op_seg, op_a, op_z, op_kind = [], [], [], []
-    for o in space.openings:
-        a0 = seg_arc0[o.segment]
-        op_seg.append(o.segment)
-        op_a.append([a0 + o.s0, a0 + o.s1])
-        op_z.append([o.z0, o.z1])
-        op_kind.append(_DOOR if o.kind == "door" else _WINDOW)
-    return (np.array(op_seg, dtype=np.int64), np.array(op_a, dtype=np.float64).reshape(-1, 2),
-            np.array(op_z, dtype=np.float64).reshape(-1, 2), np.array(op_kind, dtype=np.int64))
 
 
 def build_scene(space: SpaceLayout, style: HomeStyle, rng: np.random.Generator) -> RenderScene:
@@ -137,7 +116,7 @@ def build_scene(space: SpaceLayout, style: HomeStyle, rng: np.random.Generator) 
         p = np.asarray(poly, dtype=np.float64)
         q = np.roll(p, -1, axis=0)
         lengths = np.linalg.norm(q - p, axis=1)
-        offset = 0.0 if k == 0 else _OCCLUDER_ARC_OFFSET * k
+        offset = 0.0 if k == 0 else OCCLUDER_ARC_OFFSET * k
         parts_p.append(p)
         parts_q.append(q)
         arcs.append(offset + np.concatenate([[0.0], np.cumsum(lengths)[:-1]]))
@@ -149,9 +128,9 @@ def build_scene(space: SpaceLayout, style: HomeStyle, rng: np.random.Generator) 
     # Mostly muted paints, some saturated accent walls.
     accent = rng.random(num) < 0.25
     sat = np.where(accent, rng.uniform(0.35, 0.7, num), rng.uniform(0.05, 0.35, num))
-    base = _hsv(hue, sat, rng.uniform(0.45, 0.92, num))
+    base = hsv(hue, sat, rng.uniform(0.45, 0.92, num))
     alt_v = np.clip(rng.uniform(0.25, 0.6, num) * np.where(rng.random(num) < 0.5, 1.0, 1.6), 0, 1)
-    alt = _hsv((hue + rng.uniform(-0.15, 0.15, num)) % 1.0, np.clip(sat * 1.3, 0, 1), alt_v)
+    alt = hsv((hue + rng.uniform(-0.15, 0.15, num)) % 1.0, np.clip(sat * 1.3, 0, 1), alt_v)
     pattern = rng.choice(5, size=num, p=[0.3, 0.2, 0.15, 0.15, 0.2])
     pattern[num_walls:] = rng.choice([_PLAIN, _BRICK, _PANELS], size=num - num_walls)
     blotch = np.stack(
@@ -163,17 +142,17 @@ def build_scene(space: SpaceLayout, style: HomeStyle, rng: np.random.Generator) 
         axis=-1,
     )
 
-    op_seg, op_a, op_z, op_kind = _opening_arrays(space, seg_arc0)
+    op_seg, op_a, op_z, op_kind = opening_arrays(space, seg_arc0)
 
     floor_kind = int(rng.choice(3, p=[0.5, 0.3, 0.2]))
     if floor_kind == _PLANKS:
-        floor_base = _hsv(rng.uniform(0.04, 0.12), rng.uniform(0.35, 0.75), rng.uniform(0.3, 0.75))
+        floor_base = hsv(rng.uniform(0.04, 0.12), rng.uniform(0.35, 0.75), rng.uniform(0.3, 0.75))
         floor_period = rng.uniform(0.12, 0.25)
     elif floor_kind == _TILES:
-        floor_base = _hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.25), rng.uniform(0.45, 0.9))
+        floor_base = hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.25), rng.uniform(0.45, 0.9))
         floor_period = rng.uniform(0.3, 0.6)
     else:
-        floor_base = _hsv(rng.uniform(0, 1), rng.uniform(0.1, 0.45), rng.uniform(0.3, 0.7))
+        floor_base = hsv(rng.uniform(0, 1), rng.uniform(0.1, 0.45), rng.uniform(0.3, 0.7))
         floor_period = 1.0
     floor_alt = np.clip(floor_base * rng.uniform(0.45, 0.75), 0, 1).astype(np.float32)
 
@@ -204,7 +183,7 @@ def build_scene(space: SpaceLayout, style: HomeStyle, rng: np.random.Generator) 
         floor_angle=float(rng.uniform(0, np.pi)),
         floor_period=float(floor_period),
         floor_key=int(rng.integers(0, 2**31)),
-        ceiling_colour=_hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.06), rng.uniform(0.8, 0.93)),
+        ceiling_colour=hsv(rng.uniform(0, 1), rng.uniform(0.0, 0.06), rng.uniform(0.8, 0.93)),
         lights=lights,
         light_radius=float(rng.uniform(0.12, 0.25)),
         ceiling_height=float(space.ceiling_height),
@@ -212,57 +191,15 @@ def build_scene(space: SpaceLayout, style: HomeStyle, rng: np.random.Generator) 
 
 
 # ----------------------------------------------------------------------------
-# Ray casting and pixel geometry
+# Pixel classes
 # ----------------------------------------------------------------------------
-def cast_columns(
-    scene: RenderScene, pose: np.ndarray, width: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Cast the horizontal ray of each image column against all segments.
-
-    Args:
-        scene: the space.
-        pose: ``world_T_pano [3]`` (metres, radians).
-        width: image width ``W`` (pixels).
-
-    Returns:
-        ``r [W]`` range to the first hit (metres), ``seg [W]`` segment index, ``arc [W]`` arc
-        coordinate of the hit (metres) and ``dirs [W, 2]`` world ray directions.
-    """
-    # World heading of column u is az(u) + yaw (frames); its direction follows the same rule.
-    dirs = azimuth_to_direction(column_azimuths(width) + pose[2])  # [W, 2]
-    e = scene.seg_q - scene.seg_p  # [S, 2]
-    ap = scene.seg_p - pose[:2]  # [S, 2]
-    denom = dirs[:, None, 0] * e[None, :, 1] - dirs[:, None, 1] * e[None, :, 0]  # [W, S]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (ap[None, :, 0] * e[None, :, 1] - ap[None, :, 1] * e[None, :, 0]) / denom
-        s = (ap[None, :, 0] * dirs[:, None, 1] - ap[None, :, 1] * dirs[:, None, 0]) / denom
-    t = np.where((s >= -1e-9) & (s <= 1 + 1e-9) & (t > 1e-9), t, np.inf)
-    seg = np.argmin(t, axis=1)
-    cols = np.arange(width)
-    r = t[cols, seg]
-    if not np.all(np.isfinite(r)):
-        raise ValueError(f"camera at {pose[:2]} is not enclosed by the space's walls")
-    arc = scene.seg_arc0[seg] + np.clip(s[cols, seg], 0, 1) * np.linalg.norm(e[seg], axis=1)
-    return r, seg, arc, dirs
-
-
-def _row_tangents(height: int) -> np.ndarray:
-    """``tan`` of the elevation of each row centre, ``[H]`` (frames.row_to_elevation)."""
-    return np.tan(row_to_elevation(np.arange(height) + 0.5, height))
-
-
-def _heights(r: np.ndarray, camera_height: float, height: int) -> np.ndarray:
-    """Height ``z [H, W]`` (metres) at which each pixel's ray meets the wall of its column."""
-    return (camera_height + r[None, :] * _row_tangents(height)[:, None]).astype(np.float32)
-
-
 def render_classes(
     scene: RenderScene, pose: np.ndarray, camera_height: float, width: int
 ) -> np.ndarray:
     """Flat class image ``[W // 2, W]`` uint8: :data:`FLOOR`, :data:`WALL` (walls, occluders,
     doors, windows) or :data:`CEILING`; a debug view of the geometry the renderer uses."""
     r, _, _, _ = cast_columns(scene, np.asarray(pose, dtype=np.float64), width)
-    z = _heights(r, camera_height, width // 2)
+    z = wall_heights(r, camera_height, width // 2)
     out = np.full(z.shape, WALL, dtype=np.uint8)
     out[z < 0] = FLOOR
     out[z > scene.ceiling_height] = CEILING
@@ -272,38 +209,6 @@ def render_classes(
 # ----------------------------------------------------------------------------
 # Textures
 # ----------------------------------------------------------------------------
-_M1, _M2, _M3 = np.uint32(0x8DA6B343), np.uint32(0xD8163841), np.uint32(0xCB1AB31F)
-
-
-def _hash01(i: np.ndarray, j: np.ndarray, key: np.ndarray | int) -> np.ndarray:
-    """A float32 in ``[0, 1)`` per integer cell ``(i, j)`` and key (a cheap integer hash)."""
-    h = (i.astype(np.uint32) * _M1) ^ (j.astype(np.uint32) * _M2)
-    h ^= np.asarray(key).astype(np.uint32) * _M3
-    h ^= h >> np.uint32(15)
-    h *= np.uint32(0x2C1B3C6D)
-    h ^= h >> np.uint32(12)
-    return (h >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
-
-
-def _frac(x: np.ndarray) -> np.ndarray:
-    return x - np.floor(x)
-
-
-def _sin(x: np.ndarray) -> np.ndarray:
-    """``sin(x)`` computed in float64 and returned in ``x``'s float type (float32 stays float32).
-
-    numpy's float32 transcendental kernels (``sin``, ``power``) are SIMD code whose last bits
-    differ between CPUs (an AVX-512 machine takes other paths than an AVX2 one), so float32
-    textures rendered on two machines differed in a few pixels; float64 results rounded to float32
-    agree on every CPU (unless a float64 result lies within its last-bit error of a float32
-    rounding boundary, which is rare), so a seed renders the same bytes everywhere. Every transcendental function of the
-    renderer goes through float64 this way (``tests/synthetic/test_render.py`` checks it).
-    """
-    x = np.asarray(x)
-    out = np.sin(x.astype(np.float64))
-    return out.astype(np.float32) if x.dtype == np.float32 else out
-
-
 def _wall_colour(scene: RenderScene, seg: np.ndarray, a: np.ndarray, z: np.ndarray) -> np.ndarray:
     """Colour ``[N, 3]`` of wall points on segments ``seg [N]`` at ``(a, z) [N]`` (metres)."""
     pattern = scene.wall_pattern[seg]
@@ -314,26 +219,26 @@ def _wall_colour(scene: RenderScene, seg: np.ndarray, a: np.ndarray, z: np.ndarr
 
     sel = np.flatnonzero(pattern == _STRIPES)
     if len(sel):
-        mix[sel] = _frac(a[sel] / period[sel]) < 0.35
+        mix[sel] = frac(a[sel] / period[sel]) < 0.35
     sel = np.flatnonzero(pattern == _BRICK)
     if len(sel):
         bw, bh = period[sel], period[sel] * np.float32(0.35)
         row = np.floor(z[sel] / bh)
         shifted = a[sel] / bw + np.float32(0.5) * (row % 2)
-        mortar = (_frac(z[sel] / bh) < 0.1) | (_frac(shifted) < 0.05)
+        mortar = (frac(z[sel] / bh) < 0.1) | (frac(shifted) < 0.05)
         mix[sel] = mortar
-        jitter[sel] = 0.16 * (_hash01(np.floor(shifted), row, key[sel]) - 0.5)
+        jitter[sel] = 0.16 * (hash01(np.floor(shifted), row, key[sel]) - 0.5)
     sel = np.flatnonzero(pattern == _PANELS)
     if len(sel):
         pw = period[sel] * np.float32(0.5)
         plank = np.floor(a[sel] / pw)
-        mix[sel] = _frac(a[sel] / pw) < 0.06
-        grain = _sin(np.float32(2 * np.pi) * (z[sel] * 2.5 + 0.4 * _sin(a[sel] * 9.0)))
-        jitter[sel] = 0.2 * (_hash01(plank, plank, key[sel]) - 0.5) + 0.05 * grain
+        mix[sel] = frac(a[sel] / pw) < 0.06
+        grain = stable_sin(np.float32(2 * np.pi) * (z[sel] * 2.5 + 0.4 * stable_sin(a[sel] * 9.0)))
+        jitter[sel] = 0.2 * (hash01(plank, plank, key[sel]) - 0.5) + 0.05 * grain
     sel = np.flatnonzero(pattern == _WAINSCOT)
     if len(sel):
         top = np.float32(0.8) + period[sel] * 0.4
-        zs, ps = z[sel], _frac(a[sel] / (period[sel] * 1.5))
+        zs, ps = z[sel], frac(a[sel] / (period[sel] * 1.5))
         below = zs < top
         rail = np.abs(zs - top) < 0.03
         groove = below & ((ps < 0.04) | (np.abs(zs - top + 0.12) < 0.015))
@@ -346,21 +251,10 @@ def _wall_colour(scene: RenderScene, seg: np.ndarray, a: np.ndarray, z: np.ndarr
     f = scene.wall_blotch[seg]  # [N, 3, 3]
     phase = np.float32(2 * np.pi) * (a[:, None] * f[..., 0] + z[:, None] * f[..., 1]) + f[..., 2]
     amp = (scene.wall_blotch_amp[seg] / 3).astype(np.float32)
-    blotch = _sin(phase.astype(np.float32)).sum(-1) * amp
-    fine = _hash01(np.floor(a * 25), np.floor(z * 25), key) - np.float32(0.5)
+    blotch = stable_sin(phase.astype(np.float32)).sum(-1) * amp
+    fine = hash01(np.floor(a * 25), np.floor(z * 25), key) - np.float32(0.5)
     gain = 1 + blotch + jitter + np.float32(0.06) * fine
     return colour * gain[:, None]
-
-
-def _column_openings(scene: RenderScene, seg: np.ndarray, arc: np.ndarray) -> np.ndarray:
-    """Index of the door / window spanning each column's wall hit, ``[W]`` (-1: none).
-
-    Openings on one wall never overlap along it, so a column meets at most one."""
-    if len(scene.op_seg) == 0:
-        return np.full(len(seg), -1, dtype=np.int64)
-    spans = (seg[:, None] == scene.op_seg[None]) & (arc[:, None] >= scene.op_a[None, :, 0])
-    spans &= arc[:, None] <= scene.op_a[None, :, 1]  # [W, D]
-    return np.where(spans.any(1), spans.argmax(1), -1)
 
 
 def _openings(
@@ -386,7 +280,7 @@ def _openings(
     w = (scene.op_a[k, 1] - scene.op_a[k, 0]).astype(np.float32)
     z_loc = (z[hit] - scene.op_z[k, 0]).astype(np.float32)
     hgt = (scene.op_z[k, 1] - scene.op_z[k, 0]).astype(np.float32)
-    door = scene.op_kind[k] == _DOOR
+    door = scene.op_kind[k] == DOOR
     frame = (a_loc < 0.06) | (w - a_loc < 0.06) | (hgt - z_loc < 0.06) | (~door & (z_loc < 0.06))
     trim = scene.style.trim
     # Doors: two recessed panels and a knob.
@@ -421,29 +315,29 @@ def _floor_colour(scene: RenderScene, x: np.ndarray, y: np.ndarray) -> np.ndarra
     if scene.floor_kind == _PLANKS:
         row = np.floor(v / p)
         length = np.float32(1.3)
-        shifted = u / length + _hash01(row, row, key)
+        shifted = u / length + hash01(row, row, key)
         board = np.floor(shifted)
-        seam = (_frac(v / p) < 0.05) | (_frac(shifted) < 0.01)
-        grain = _sin(np.float32(2 * np.pi) * (v * 14 + _sin(u * 3.1 + board) * 0.8))
-        gain = 0.82 + 0.36 * _hash01(row, board, key + 1) + 0.05 * grain
+        seam = (frac(v / p) < 0.05) | (frac(shifted) < 0.01)
+        grain = stable_sin(np.float32(2 * np.pi) * (v * 14 + stable_sin(u * 3.1 + board) * 0.8))
+        gain = 0.82 + 0.36 * hash01(row, board, key + 1) + 0.05 * grain
         colour = base[None] * gain[:, None]
         colour[seam] = alt
     elif scene.floor_kind == _TILES:
         iu, iv = np.floor(u / p), np.floor(v / p)
-        grout = (_frac(u / p) < 0.03) | (_frac(v / p) < 0.03)
-        gain = 0.9 + 0.2 * _hash01(iu, iv, key)
+        grout = (frac(u / p) < 0.03) | (frac(v / p) < 0.03)
+        gain = 0.9 + 0.2 * hash01(iu, iv, key)
         colour = base[None] * gain[:, None]
         colour[grout] = alt
     else:
-        gain = 1.0 + 0.1 * (_hash01(np.floor(u * 40), np.floor(v * 40), key) - 0.5)
+        gain = 1.0 + 0.1 * (hash01(np.floor(u * 40), np.floor(v * 40), key) - 0.5)
         colour = base[None] * gain[:, None]
-    low = 0.06 * _sin(u * 0.9 + 1.3) * _sin(v * 0.7 + 0.4) + 0.04 * _sin(u * 0.31 - v * 0.53)
+    low = 0.06 * stable_sin(u * 0.9 + 1.3) * stable_sin(v * 0.7 + 0.4) + 0.04 * stable_sin(u * 0.31 - v * 0.53)
     return colour * (1 + low.astype(np.float32))[:, None]
 
 
 def _ceiling_colour(scene: RenderScene, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Ceiling colour ``[N, 3]`` at world points ``(x, y) [N]`` (metres)."""
-    low = 1 + 0.03 * _sin(x * 0.8 + 0.3) * _sin(y * 0.6 + 1.1)
+    low = 1 + 0.03 * stable_sin(x * 0.8 + 0.3) * stable_sin(y * 0.6 + 1.1)
     colour = scene.ceiling_colour[None] * low.astype(np.float32)[:, None]
     for centre in scene.lights:
         d2 = (x - centre[0]) ** 2 + (y - centre[1]) ** 2
@@ -466,16 +360,16 @@ def render_linear(
     pose = np.asarray(pose, dtype=np.float64)
     height = width // 2
     r, seg, arc, dirs = cast_columns(scene, pose, width)
-    z = _heights(r, camera_height, height)
+    z = wall_heights(r, camera_height, height)
     img = np.empty((height, width, 3), dtype=np.float32)
-    tan_e = _row_tangents(height)
+    tan_e = row_tangents(height)
 
     floor = z < 0
     ceiling = z > scene.ceiling_height
     rows, cols = np.nonzero(~(floor | ceiling))
     seg_w, a_w, z_w = seg[cols], arc[cols].astype(np.float32), z[rows, cols]
     colour = _wall_colour(scene, seg_w, a_w, z_w)
-    is_door = _openings(scene, colour, _column_openings(scene, seg, arc)[cols], a_w, z_w)
+    is_door = _openings(scene, colour, column_openings(scene, seg, arc)[cols], a_w, z_w)
     baseboard = (z_w < scene.style.baseboard_height) & ~is_door
     colour[baseboard] = scene.style.trim * np.float32(0.92)
     img[rows, cols] = colour
@@ -523,7 +417,7 @@ def render_panorama(
 # Render styles
 # ----------------------------------------------------------------------------
 #: Render styles: ``"basic"`` (this module: varied wallpapers, the default, whose output is
-#: frozen by the shipped weights) and ``"real"`` (:mod:`.materials`, :mod:`.shading`,
+#: frozen by the shipped weights) and ``"real"`` (:func:`.shading.render_real_panorama`; :mod:`.materials`, :mod:`.shading`,
 #: :mod:`.photo`: plain painted walls, real floors, shading, tripod, camera effects; closer to
 #: real captures).
 RENDER_STYLES = ("basic", "real")
@@ -534,20 +428,3 @@ def check_style(style: str) -> str:
     if style not in RENDER_STYLES:
         raise ValueError(f"style must be one of {RENDER_STYLES}, got {style!r}")
     return style
-
-
-def render_real_panorama(
-    scene: RealScene,
-    pose: np.ndarray,
-    camera_height: float,
-    width: int,
-    rng: np.random.Generator | None = None,
-) -> np.ndarray:
-    """An equirectangular RGB panorama ``[W // 2, W, 3]`` uint8 of a ``"real"``-style scene
-    (:class:`~.materials.RealScene` from :func:`~.materials.build_real_scene`); the arguments are
-    those of :func:`render_panorama` (``rng`` draws the camera effects of :func:`.photo.develop`;
-    ``None`` renders without tripod, blur and noise)."""
-    from .photo import develop
-    from .shading import render_real_linear
-
-    return develop(render_real_linear(scene, pose, camera_height, width), camera_height, rng)

@@ -1,8 +1,8 @@
 r"""Ray casting and lighting of the ``"real"`` render style (linear radiance, float32).
 
 The horizontal ray of each column hits the layout's walls and occluders exactly as in
-:mod:`.render` (same :func:`~.render.cast_columns`), so the floor-wall boundary in the image is
-the SPEC label. Every pixel gets a world point, a normal and an albedo (:mod:`.materials`), then
+:mod:`.render` (same :func:`~.columns.cast_columns`, the labels' ray caster), so the floor-wall
+boundary in the image is the label. Every pixel gets a world point, a normal and an albedo (:mod:`.materials`), then
 an irradiance: an ambient term darkened by ambient occlusion near the floor-wall and
 ceiling-wall edges and in concave corners, a directional term that gives walls facing different
 ways different brightness, Lambertian light from each window (an area light with cosine
@@ -16,21 +16,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from .columns import DOOR, WINDOW, cast_columns, column_openings, row_tangents, wall_heights
 from .materials import (
     COUNTER_DEPTH,
     COUNTER_HEIGHT,
-    DOOR,
     UPPER_BOTTOM,
     UPPER_DEPTH,
     UPPER_TOP,
-    WINDOW,
     RealScene,
     cabinet_albedo,
     ceiling_albedo,
     floor_albedo,
     wall_albedo,
 )
-from .render import _column_openings, _frac, _heights, _row_tangents, cast_columns
+from .photo import develop
+from .texture import frac
+
 
 def _exp(x: np.ndarray) -> np.ndarray:
     """``exp`` in float64, returned as float32 (float32 SIMD kernels differ between CPUs)."""
@@ -111,9 +112,9 @@ def render_real_linear(
     pose = np.asarray(pose, dtype=np.float64)
     h, ceil = float(camera_height), scene.ceiling_height
     height = width // 2
-    r, seg, arc, dirs = cast_columns(scene, pose, width)  # type: ignore[arg-type]
-    z = _heights(r, h, height)
-    tan_e = _row_tangents(height).astype(np.float32)
+    r, seg, arc, dirs = cast_columns(scene, pose, width)
+    z = wall_heights(r, h, height)
+    tan_e = row_tangents(height).astype(np.float32)
     n_seg = scene.seg_normal[seg]  # [W, 2]
     cos_inc = np.maximum(np.abs((dirs * n_seg).sum(1)), 0.05)  # [W]
     dirs32 = dirs.astype(np.float32)
@@ -154,7 +155,7 @@ def render_real_linear(
     base = (zw < scene.home.baseboard_height)
     emit = np.zeros_like(albedo)
     through = np.zeros(len(rows), dtype=bool)
-    op = _column_openings(scene, seg, arc)[cols]  # type: ignore[arg-type]
+    op = column_openings(scene, seg, arc)[cols]
     cab = scene.cabinet[sw]
     cand = np.flatnonzero((op >= 0) & ~cab)
     k = op[cand]
@@ -187,7 +188,7 @@ def render_real_linear(
         ro, co, ko = rows[sel], cols[sel], op[sel]
         r2 = (r[co] + np.minimum(scene.op_depth[ko] / cos_inc[co], 8.0)).astype(np.float32)
         z2 = h + r2 * tan_e[ro]
-        alb = (scene.op_paint[ko] * (1 + np.float32(0.02) * _frac(z2 * 3)[:, None])).astype(np.float32)
+        alb = (scene.op_paint[ko] * (1 + np.float32(0.02) * frac(z2 * 3)[:, None])).astype(np.float32)
         alb[z2 < scene.home.baseboard_height] = scene.home.trim
         fl, ce = z2 < 0, z2 > ceil
         for m, plane, fn in ((fl, 0.0, floor_albedo), (ce, ceil, ceiling_albedo)):
@@ -236,7 +237,7 @@ def _counter_run(scene, cv, ro, co, r, seg, arc, dirs32, cos_inc, tan_e, h, px, 
         cv.emit[ro[m], co[m]] = 0
 
     if counter.any():
-        fine = 1 + np.float32(0.05) * _frac(a[counter] * 7.3 + d_counter[counter] * 3.1)
+        fine = 1 + np.float32(0.05) * frac(a[counter] * 7.3 + d_counter[counter] * 3.1)
         place(counter, d_counter, scene.home.counter[None] * fine[:, None], COUNTER_HEIGHT, up)
     if upper_face.any():
         place(upper_face, ru, cabinet_albedo(scene, a[upper_face], zu[upper_face], UPPER_BOTTOM),
@@ -254,7 +255,7 @@ def _counter_run(scene, cv, ro, co, r, seg, arc, dirs32, cos_inc, tan_e, h, px, 
         ao = np.where(upper[back] & (zb < UPPER_BOTTOM), np.float32(0.6), np.float32(0.85))
         place(back, r2, alb, zb, n3[back], ao.astype(np.float32))
         # Windows above the counter sit in the back wall.
-        op = _column_openings(scene, seg, arc)[co[back]]
+        op = column_openings(scene, seg, arc)[co[back]]
         rb, cb = ro[back], co[back]
         inside = np.flatnonzero((op >= 0) & (zb >= scene.op_z[np.maximum(op, 0), 0])
                                 & (zb <= scene.op_z[np.maximum(op, 0), 1]))
@@ -323,3 +324,17 @@ def _sun(scene: RealScene, p: np.ndarray, n: np.ndarray) -> np.ndarray:
     lit = (t > 0) & (along < half) & (hz > scene.op_z[o, 0]) & (hz < scene.op_z[o, 1])
     cos = n[:, 0] * s[0] + n[:, 1] * s[1] + n[:, 2] * s[2]
     return np.float32(scene.sun_gain) * lit * np.maximum(cos, 0)
+
+
+def render_real_panorama(
+    scene: RealScene,
+    pose: np.ndarray,
+    camera_height: float,
+    width: int,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """An equirectangular RGB panorama ``[W // 2, W, 3]`` uint8 of a ``"real"``-style scene
+    (:class:`~.materials.RealScene` from :func:`~.materials.build_real_scene`); the arguments are
+    those of :func:`.render.render_panorama` (``rng`` draws the camera effects of
+    :func:`.photo.develop`; ``None`` renders without tripod, blur and noise)."""
+    return develop(render_real_linear(scene, pose, camera_height, width), camera_height, rng)

@@ -81,3 +81,22 @@ def test_segment_visible_corner_targets_and_grazing() -> None:
     np.testing.assert_array_equal(segment_visible(p_from, p_to, seg), [False, False])
     # Clearly off the vertex (1 mm): visible.
     assert segment_visible(np.array([[-1.5, -0.499]]), np.array([[0.499, 1.5]]), seg)[0]
+
+
+def test_first_hits_report_where_on_the_segment() -> None:
+    from graph_covis_pyg.geometry.raycast import first_hits
+
+    square = polygon_segments(np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]]))
+    origins = np.array([[2.0, 2.0], [1.0, 2.0], [2.0, 2.0], [9.0, 9.0]])
+    dirs = np.array([[0.0, -1.0], [1.0, 0.0], [-1.0, 0.0], [1.0, 0.0]])
+    t, seg, along = first_hits(origins, dirs, square)
+    np.testing.assert_allclose(t[:3], [2.0, 3.0, 2.0])
+    np.testing.assert_array_equal(seg, [0, 1, 3, -1])  # bottom, right, left; the last one escapes
+    # Bottom edge (0,0)->(4,0) hit at x=2; right edge (4,0)->(4,4) at y=2; left edge (0,4)->(0,0) at y=2.
+    np.testing.assert_allclose(along[:3], [0.5, 0.5, 0.5])
+    assert np.isinf(t[3]) and np.isnan(along[3])
+    t2, seg2 = cast_rays(origins, dirs, square)
+    np.testing.assert_array_equal(t2, t)
+    np.testing.assert_array_equal(seg2, seg)
+    hit = origins[:3] + t[:3, None] * dirs[:3]
+    np.testing.assert_allclose(hit, square[seg[:3], 0] + along[:3, None] * (square[seg[:3], 1] - square[seg[:3], 0]))

@@ -26,7 +26,8 @@ from graph_covis_pyg.synthetic.generate import (
 )
 from graph_covis_pyg.synthetic.materials import RealScene
 from graph_covis_pyg.synthetic.photo import develop
-from graph_covis_pyg.synthetic.render import _column_openings, cast_columns, render_real_panorama
+from graph_covis_pyg.synthetic.columns import cast_columns, column_openings
+from graph_covis_pyg.synthetic.shading import render_real_panorama
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -121,7 +122,7 @@ def test_floor_in_the_image_ends_at_the_labelled_boundary(monkeypatch):
             label = boundary_angles(space, pano, width)
             # Through an open doorway the floor continues past the door line, as in real tours.
             _, seg, arc, _ = cast_columns(scene, space.poses[0], width)
-            op = _column_openings(scene, seg, arc)
+            op = column_openings(scene, seg, arc)
             doorway = (op >= 0) & scene.op_open[np.maximum(op, 0)]
             ok = np.isfinite(label) & ~doorway
             assert ok.sum() > width // 2
