@@ -199,3 +199,20 @@ def test_cli_style_flag(tmp_path):
     assert manifest["style"] == "real" and manifest["generator_version"] == GENERATOR_VERSION_REAL
     bad = run("--out", str(tmp_path / "x"), "--homes", "1", "--seed", "0", "--style", "fancy")
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_shading_params_default_to_the_published_look_and_take_effect():
+    import dataclasses
+
+    home = synthesize_home(0, 1, "real")
+    space, scene = home.layout.spaces()[0], home.scenes[0]
+    args = (scene, space.poses[0], space.camera_heights[0], 128)
+    base = shading.render_real_linear(*args)
+    same = shading.render_real_linear(*args, shading.ShadingParams())
+    assert base.tobytes() == same.tobytes()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        shading.DEFAULT_SHADING.floor_ao_strength = 0.0  # type: ignore[misc]
+    # No floor occlusion brightens the floor near the walls and nothing above the floor-wall edge.
+    flat = shading.render_real_linear(*args, shading.ShadingParams(floor_ao_strength=0.0))
+    assert (flat >= base).all() and (flat > base).any()
+    assert np.array_equal(flat[:32], base[:32])  # the upper half holds no floor
