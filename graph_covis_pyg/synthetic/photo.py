@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
-from ..geometry.frames import column_azimuths, row_to_elevation
+from ..geometry.frames import column_azimuths, floor_range_from_boundary, row_to_elevation
 
 _LUMA = np.float32([0.2126, 0.7152, 0.0722])
 
@@ -47,8 +47,7 @@ def develop(
         tripod = (rng.uniform(0.25, 0.6), rng.uniform(0.25, 0.6), rng.uniform(0.13, 0.17),
                   rng.uniform(0, 2 * np.pi), rng.uniform(0.02, 0.1), rng.integers(0, 2**31))
         # The tripod's soft shadow on the floor, a function of the floor distance to the camera.
-        with np.errstate(divide="ignore"):
-            dist = np.where(elev < 0, camera_height / np.tan(np.maximum(-elev, 1e-3)), np.inf)
+        dist = np.where(elev < 0, floor_range_from_boundary(np.minimum(elev, -1e-3), camera_height), np.inf)
         shadow = 1 - tripod[0] * np.exp(-((dist / tripod[1]) ** 2))
         img *= shadow.astype(np.float32)[:, None, None]
     img *= wb
