@@ -2,12 +2,19 @@
 from .alignment import align_poses, align_se2
 from .frames import (
     TWO_PI,
+    angle_error,
     azimuth_to_column,
     azimuth_to_direction,
+    bearing_angles,
+    bearings_from_angles,
+    bearings_from_pixels,
+    boundary_from_floor_range,
     column_azimuths,
     column_to_azimuth,
     direction_to_azimuth,
     elevation_to_row,
+    floor_range_from_boundary,
+    pixels_from_bearings,
     pose_to_vec4,
     roll_yaw,
     rot2,
@@ -33,10 +40,9 @@ from .labels import (
     pair_labels,
     pair_score_matrix,
 )
-from .raycast import VISIBILITY_EPS, cast_rays, polygon_segments, segment_visible
+from .raycast import VISIBILITY_EPS, cast_rays, first_hits, polygon_segments, segment_visible
 from .upright import (
     UprightPose,
-    bearings_from_pixels,
     solve_upright_minimal,
     solve_upright_pose,
     upright_scale_from_floor,
@@ -45,6 +51,7 @@ from .upright import (
 __all__ = [
     "TWO_PI",
     "wrap_angle",
+    "angle_error",
     "column_azimuths",
     "azimuth_to_column",
     "column_to_azimuth",
@@ -52,6 +59,12 @@ __all__ = [
     "direction_to_azimuth",
     "row_to_elevation",
     "elevation_to_row",
+    "bearings_from_angles",
+    "bearing_angles",
+    "bearings_from_pixels",
+    "pixels_from_bearings",
+    "boundary_from_floor_range",
+    "floor_range_from_boundary",
     "roll_yaw",
     "rot2",
     "se2_apply",
@@ -64,6 +77,7 @@ __all__ = [
     "VISIBILITY_EPS",
     "polygon_segments",
     "cast_rays",
+    "first_hits",
     "segment_visible",
     "CONNECTED_THRESHOLD",
     "SpaceLike",
@@ -79,7 +93,6 @@ __all__ = [
     "align_poses",
     "align_se2",
     "UprightPose",
-    "bearings_from_pixels",
     "solve_upright_minimal",
     "solve_upright_pose",
     "upright_scale_from_floor",

@@ -26,7 +26,8 @@ from graph_covis_pyg.synthetic.generate import (
 )
 from graph_covis_pyg.synthetic.materials import RealScene
 from graph_covis_pyg.synthetic.photo import develop
-from graph_covis_pyg.synthetic.render import _column_openings, cast_columns, render_real_panorama
+from graph_covis_pyg.synthetic.columns import cast_columns, column_openings
+from graph_covis_pyg.synthetic.shading import render_real_panorama
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -121,7 +122,7 @@ def test_floor_in_the_image_ends_at_the_labelled_boundary(monkeypatch):
             label = boundary_angles(space, pano, width)
             # Through an open doorway the floor continues past the door line, as in real tours.
             _, seg, arc, _ = cast_columns(scene, space.poses[0], width)
-            op = _column_openings(scene, seg, arc)
+            op = column_openings(scene, seg, arc)
             doorway = (op >= 0) & scene.op_open[np.maximum(op, 0)]
             ok = np.isfinite(label) & ~doorway
             assert ok.sum() > width // 2
@@ -198,3 +199,20 @@ def test_cli_style_flag(tmp_path):
     assert manifest["style"] == "real" and manifest["generator_version"] == GENERATOR_VERSION_REAL
     bad = run("--out", str(tmp_path / "x"), "--homes", "1", "--seed", "0", "--style", "fancy")
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_shading_params_default_to_the_published_look_and_take_effect():
+    import dataclasses
+
+    home = synthesize_home(0, 1, "real")
+    space, scene = home.layout.spaces()[0], home.scenes[0]
+    args = (scene, space.poses[0], space.camera_heights[0], 128)
+    base = shading.render_real_linear(*args)
+    same = shading.render_real_linear(*args, shading.ShadingParams())
+    assert base.tobytes() == same.tobytes()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        shading.DEFAULT_SHADING.floor_ao_strength = 0.0  # type: ignore[misc]
+    # No floor occlusion brightens the floor near the walls and nothing above the floor-wall edge.
+    flat = shading.render_real_linear(*args, shading.ShadingParams(floor_ao_strength=0.0))
+    assert (flat >= base).all() and (flat > base).any()
+    assert np.array_equal(flat[:32], base[:32])  # the upper half holds no floor
