@@ -10,6 +10,28 @@ from typing import Any
 
 import numpy as np
 
+#: Environment variable naming the folder of the public ZInD sample (``zind_partition.json`` and
+#: tour ``000``) that the real-data tests read; default ``../shared/zind_sample`` beside the clone.
+ZIND_SAMPLE_ENV = "GRAPH_COVIS_ZIND_SAMPLE"
+
+
+def zind_sample_root(skip: bool = False) -> Path:
+    """The public ZInD sample folder: ``$GRAPH_COVIS_ZIND_SAMPLE``, else ``../shared/zind_sample``
+    beside the repository root.
+
+    Args:
+        skip: when the folder (with its tour ``000``) is absent, skip the calling pytest test
+            with a message that says what it needs, instead of returning the missing path.
+    """
+    env = os.environ.get(ZIND_SAMPLE_ENV)
+    root = Path(env).expanduser() if env else Path(__file__).resolve().parents[1].parent / "shared" / "zind_sample"
+    if skip and not (root / "000").is_dir():
+        import pytest
+
+        pytest.skip(f"needs the public ZInD sample tour at {root} (set {ZIND_SAMPLE_ENV} to its folder, "
+                    "the one holding zind_partition.json and 000/)")
+    return root
+
 @dataclass
 class StubRoom:
     """A hand-made room for the label geometry (:class:`~graph_covis_pyg.geometry.labels.SpaceLike`):

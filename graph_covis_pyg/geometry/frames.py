@@ -179,3 +179,14 @@ def zind_local_to_global(
     return (np.asarray(local, dtype=np.float64) @ np.array([[c, s], [-s, c]])) * scale + np.asarray(
         translation, dtype=np.float64
     )
+
+
+def bearings_to_pixels(bearings: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Continuous equirectangular pixel coordinates ``[M, 2]`` of bearings ``[M, 3]`` (any
+    norm > 0)."""
+    b = np.asarray(bearings, dtype=np.float64).reshape(-1, 3)
+    az = np.arctan2(-b[:, 0], b[:, 1])
+    el = np.arctan2(b[:, 2], np.hypot(b[:, 0], b[:, 1]))
+    u = np.mod((az + np.pi) / (2 * np.pi) * width, width)
+    v = (0.5 - el / np.pi) * height
+    return np.stack([u, v], -1)
