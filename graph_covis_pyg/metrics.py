@@ -49,6 +49,31 @@ def pose_errors(pred: Any, gt: Any) -> tuple[np.ndarray, np.ndarray]:
     return ate, are
 
 
+def relative_rotation_errors(pred: Any, gt: Any) -> np.ndarray:
+    """Relative rotation error of every pair of a group, in degrees.
+
+    ``RRE_ij = |wrap((yaw_i - yaw_j) - (yaw*_i - yaw*_j))|``: unlike ARE it needs no alignment,
+    so translation errors do not blur it (the alignment behind ARE rotates every yaw of a group
+    by an angle that the position errors decide).
+
+    Args:
+        pred: ``[N, 3]`` predicted poses (x, y metres, yaw radians), numpy or torch.
+        gt: ``[N, 3]`` true poses in any common frame, numpy or torch.
+
+    Returns:
+        ``rre_deg [N (N - 1) / 2]`` in ``[0, 180]``, pairs ``(i, j)``, ``i < j``, in row-major order.
+
+    Raises:
+        ValueError: as :func:`pose_errors`.
+    """
+    pred, gt = _to_numpy(pred, "pred"), _to_numpy(gt, "gt")
+    if pred.shape != gt.shape:
+        raise ValueError(f"pred and gt differ in shape: {pred.shape} vs {gt.shape}")
+    i, j = np.triu_indices(len(pred), k=1)
+    rel = (pred[i, 2] - pred[j, 2]) - (gt[i, 2] - gt[j, 2])
+    return np.degrees(np.abs(wrap_angle(rel)))
+
+
 def summarize(errors: Any) -> dict[str, float]:
     """``{'mean', 'median', 'std'}`` of a 1-D set of errors (any shape is flattened).
 

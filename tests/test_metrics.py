@@ -146,3 +146,17 @@ def test_alignment_refuses_non_finite_input_naming_the_argument() -> None:
         align_poses(yaw_bad, good)
     with pytest.raises(ValueError, match=r"^ref\b"):
         align_poses(good, bad)
+
+
+def test_relative_rotation_errors_ignore_the_frame_and_the_translations() -> None:
+    from graph_covis_pyg.metrics import relative_rotation_errors
+
+    gt = np.array([[0.0, 0.0, 0.1], [2.0, 0.0, 1.0], [0.0, 3.0, -2.0]])
+    pred = gt.copy()
+    pred[:, :2] += np.array([[0.5, -0.2], [3.0, 1.0], [-1.0, 0.0]])   # translations do not matter
+    pred[:, 2] += 0.8                                                   # nor a common rotation
+    assert np.allclose(relative_rotation_errors(pred, gt), 0.0, atol=1e-12)
+    pred[2, 2] += np.radians(5.0)                                       # pano 2 off by 5°
+    assert np.allclose(relative_rotation_errors(pred, gt), [0.0, 5.0, 5.0])
+    pred[2, 2] += np.pi                                                 # wrapped: 185° -> 175°
+    assert np.allclose(relative_rotation_errors(pred, gt), [0.0, 175.0, 175.0])

@@ -1,0 +1,96 @@
+r"""Camera positions of a group whose yaws are known (numpy / scipy only).
+
+With every panorama's yaw fixed, the relative translations ``t_ij`` (pano ``j``'s position in
+pano ``i``'s frame, :mod:`.frames`) are linear in the positions:
+``p_j - p_i = R(yaw_i) t_ij``. :func:`positions_from_relative` solves that system in robust
+least squares (scipy's ``least_squares`` with a Huber loss), with one panorama pinned at its
+given position. :func:`resolve_positions` applies it to a method's own poses after their yaws
+changed (the Manhattan snap): every pair keeps what the method said about it in the first
+panorama's frame, turned by that panorama's new yaw.
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .frames import rot2, se2_relative
+
+__all__ = ["positions_from_relative", "resolve_positions"]
+
+
+def positions_from_relative(
+    yaws: np.ndarray,
+    rel: Mapping[tuple[int, int], np.ndarray],
+    weights: Mapping[tuple[int, int], float] | None = None,
+    *,
+    anchor: int = 0,
+    anchor_xy: np.ndarray | None = None,
+    init: np.ndarray | None = None,
+    huber_m: float = 0.3,
+) -> np.ndarray:
+    """Positions ``[N, 2]`` (metres) that best explain relative translations under known yaws.
+
+    Args:
+        yaws: ``[N]`` yaws in the group's frame, radians.
+        rel: ``{(i, j): t_ij [2]}``, pano ``j``'s position in pano ``i``'s frame, metres.
+        weights: ``{(i, j): w > 0}`` (default: 1 each); residuals are scaled by ``sqrt(w)``.
+        anchor: the panorama pinned at ``anchor_xy`` (default: 0, at the origin).
+        init: ``[N, 2]`` starting positions (default: the anchor's position everywhere).
+        huber_m: Huber scale of a residual in metres (default: 0.3): larger misfits count
+            linearly, so one bad pair does not drag the group.
+
+    Returns:
+        ``[N, 2]``; a panorama that no pair reaches keeps its ``init`` position.
+
+    Raises:
+        ValueError: an index outside ``[0, N)``, a pair ``(i, i)``, a non-finite translation or a
+            weight that is not positive.
+    """
+    yaws = np.asarray(yaws, dtype=np.float64).reshape(-1)
+    n = len(yaws)
+    anchor_xy = np.zeros(2) if anchor_xy is None else np.asarray(anchor_xy, dtype=np.float64).reshape(2)
+    x0 = np.tile(anchor_xy, (n, 1)) if init is None else np.asarray(init, dtype=np.float64).reshape(n, 2).copy()
+    x0[anchor] = anchor_xy
+    pairs = sorted(rel)
+    for i, j in pairs:
+        if not (0 <= i < n and 0 <= j < n) or i == j:
+            raise ValueError(f"positions_from_relative: bad pair ({i}, {j}) for {n} panoramas")
+    if not pairs or n < 2:
+        return x0
+    ii = np.array([p[0] for p in pairs])
+    jj = np.array([p[1] for p in pairs])
+    t = np.stack([np.asarray(rel[p], dtype=np.float64).reshape(2) for p in pairs])
+    w = np.ones(len(pairs)) if weights is None else np.array([float(weights.get(p, 1.0)) for p in pairs])
+    if not np.isfinite(t).all() or not (np.isfinite(w) & (w > 0)).all():
+        raise ValueError("positions_from_relative: translations must be finite and weights positive")
+    d = np.einsum("kab,kb->ka", rot2(yaws[ii]), t)               # [P, 2] world displacements
+    sw = np.sqrt(w)[:, None]
+    free = np.array([k for k in range(n) if k != anchor])
+
+    def full(x: np.ndarray) -> np.ndarray:
+        p = x0.copy()
+        p[free] = x.reshape(-1, 2)
+        return p
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        p = full(x)
+        return ((p[jj] - p[ii] - d) * sw).reshape(-1)
+
+    sol = least_squares(residuals, x0[free].reshape(-1), loss="huber", f_scale=huber_m, method="trf")
+    return full(sol.x)
+
+
+def resolve_positions(poses: np.ndarray, new_yaws: np.ndarray, origin: int = 0,
+                      huber_m: float = 0.3) -> np.ndarray:
+    """A method's poses ``[N, 3]`` with their yaws replaced by ``new_yaws [N]`` and positions solved
+    again from the method's own relative translations (every ordered pair, read in the first
+    panorama's frame of the old poses, turned by its new yaw); panorama ``origin`` keeps its
+    position. Returns ``[N, 3]`` (metres, radians)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    n = len(poses)
+    rel = {(i, j): se2_relative(poses[i], poses[j])[:2] for i in range(n) for j in range(n) if i != j}
+    xy = positions_from_relative(new_yaws, rel, anchor=origin, anchor_xy=poses[origin, :2], init=poses[:, :2],
+                                 huber_m=huber_m)
+    return np.concatenate([xy, np.asarray(new_yaws, dtype=np.float64).reshape(n, 1)], axis=1)
