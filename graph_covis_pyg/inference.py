@@ -58,13 +58,15 @@ class GroupPrediction:
     matching: MatchGraphInfo | HybridInfo | None = None
 
 
-def _as_images(images: Tensor | Sequence[np.ndarray]) -> Tensor:
+def as_images(images: Tensor | Sequence[np.ndarray]) -> Tensor:
+    """``[N, 3, H, 2H]`` uint8 tensor of a tensor (as is) or of a sequence of ``[3, H, 2H]`` arrays."""
     if isinstance(images, Tensor):
         return images
     return torch.from_numpy(np.stack([np.asarray(im) for im in images]))
 
 
-def _check_group(images: Tensor, name: str = "images") -> int:
+def check_group(images: Tensor, name: str = "images") -> int:
+    """Number of panoramas ``N`` of ``images [N, 3, H, 2H]``; ``ValueError`` naming ``name`` otherwise."""
     if images.dim() != 4 or images.shape[1] != 3 or images.shape[3] != 2 * images.shape[2]:
         raise ValueError(f"{name}: expected [N, 3, H, 2H] panoramas, got {list(images.shape)}")
     n = images.shape[0]
@@ -155,8 +157,8 @@ def predict_group(
         pred.poses = average_hypotheses(pred.hypotheses, pred.origin)
         return pred
     model.eval()
-    images = _as_images(images)
-    n = _check_group(images)
+    images = as_images(images)
+    n = check_group(images)
     device = next(model.parameters()).device
     psi = model.features(images.to(device))
     ei = complete_edge_index(n) if edge_index is None else edge_index
@@ -171,7 +173,7 @@ def predict_group(
     # Edge features depend on edges only, so hypothesis 0's dense outputs serve all.
     covis = pair_covis_matrix(out["covis_logit"][:e], ei, n)
     origin = select_origin(covis)
-    boundary = _node_boundary(out["boundary"][:e], ei, n)
+    boundary = node_boundary(out["boundary"][:e], ei, n)
     return GroupPrediction(hyp[origin], origin, covis, boundary, hypotheses=hyp, method="graphcovis")
 
 
@@ -218,7 +220,7 @@ def _predict_shared_edges(model: GraphCoVis, psi: Tensor, ei: Tensor, selected_o
     dense = model.dense_head(edges[-1])
     covis = pair_covis_matrix(dense["covis_logit"], ei, n)
     origin = select_origin(covis)
-    boundary = _node_boundary(dense["boundary"], ei, n)
+    boundary = node_boundary(dense["boundary"], ei, n)
     if selected_only:
         pose = model.forward_nodes(psi, ei, origin_ranks(n, origin).to(psi.device), edges)
         poses = vec4_to_pose(pose.double().cpu().numpy())
@@ -232,7 +234,7 @@ def _predict_shared_edges(model: GraphCoVis, psi: Tensor, ei: Tensor, selected_o
     return GroupPrediction(hyp[origin], origin, covis, boundary, hypotheses=hyp, method="graphcovis")
 
 
-def _node_boundary(boundary: Tensor, edge_index: Tensor, n: int) -> np.ndarray:
+def node_boundary(boundary: Tensor, edge_index: Tensor, n: int) -> np.ndarray:
     """Per-node boundary ``[N, W]``: mean of the first-half estimates over the node's out-edges."""
     w = boundary.shape[1] // 2
     b = boundary[:, :w].float().cpu().numpy()
@@ -253,8 +255,8 @@ def covispose_pairs(model: CoVisPose, images: Tensor | Sequence[np.ndarray]) -> 
         ``score[i, j]`` = mean predicted co-visibility over the pair's ``2W`` tokens.
     """
     model.eval()
-    images = _as_images(images)
-    n = _check_group(images)
+    images = as_images(images)
+    n = check_group(images)
     device = next(model.parameters()).device
     feat = model.features(images.to(device))
     ei = complete_edge_index(n)
@@ -266,7 +268,7 @@ def covispose_pairs(model: CoVisPose, images: Tensor | Sequence[np.ndarray]) -> 
     for k, (i, j) in enumerate(ei.t().tolist()):
         rel[i, j] = poses[k]
         score[i, j] = prob[k]
-    return PairPredictions(rel_pose=rel, score=score), _node_boundary(out["boundary"], ei, n)
+    return PairPredictions(rel_pose=rel, score=score), node_boundary(out["boundary"], ei, n)
 
 
 def predict_baseline(

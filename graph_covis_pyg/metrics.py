@@ -5,7 +5,7 @@ from typing import Any
 
 import numpy as np
 
-from .geometry.alignment import _check_finite, align_poses
+from .geometry.alignment import check_finite, align_poses
 from .geometry.frames import angle_error
 from .geometry.labels import connectivity_percent, is_fully_connected
 
@@ -17,7 +17,7 @@ def _to_numpy(x: Any, name: str) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != 3:
         raise ValueError(f"{name} must have shape [N, 3] (x, y, yaw), got {x.shape}")
-    _check_finite(x, name)
+    check_finite(x, name)
     return x
 
 

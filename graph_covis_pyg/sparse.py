@@ -54,7 +54,7 @@ from torch_geometric.utils import to_undirected
 from .data.groups import complete_edge_index
 from .geometry.frames import vec4_to_pose
 from .inference import (
-    GroupPrediction, _as_images, _check_group, _node_boundary, origin_ranks, pair_covis_matrix, select_origin,
+    GroupPrediction, as_images, check_group, node_boundary, origin_ranks, pair_covis_matrix, select_origin,
 )
 from .models.graphcovis import GraphCoVis
 
@@ -189,8 +189,8 @@ def predict_group_sparse(
     if ranks not in RANK_MODES:
         raise ValueError(f"ranks: expected one of {RANK_MODES}, got {ranks!r}")
     model.eval()
-    images = _as_images(images)
-    n = _check_group(images)
+    images = as_images(images)
+    n = check_group(images)
     if ranks == "exact" and n > model.cfg.max_nodes:
         raise ValueError(
             f"images: {n} panoramas but the model's node embedding has max_nodes="
@@ -219,6 +219,6 @@ def predict_group_sparse(
     poses = vec4_to_pose(pose.double().cpu().numpy())
     poses[origin] = 0.0  # the origin's own pose is the identity by definition
     return SparseGroupPrediction(
-        poses, origin, covis, _node_boundary(dense["boundary"], ei1, n), hypotheses=None,
+        poses, origin, covis, node_boundary(dense["boundary"], ei1, n), hypotheses=None,
         method="graphcovis", edge_index=ei.cpu().numpy(), scored=scored,
     )

@@ -57,12 +57,14 @@ def _is_type_checking(test: ast.expr) -> bool:
         isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
 
 
-def module_import_graph(package: Path) -> nx.DiGraph:
+def module_import_graph(package: Path, lazy: bool = False) -> nx.DiGraph:
     """Edges ``a -> b`` for every module-level import of package module ``b`` by module ``a``.
 
     Imports inside functions (lazy imports) and under ``if TYPE_CHECKING:`` do not run when the
-    module is imported, so they are not edges. ``from pkg import name`` is an edge to the
-    submodule ``pkg.name`` when that is a module, else to ``pkg``.
+    module is imported, so they are not edges, unless ``lazy`` is true: then every import that can
+    run (function-level ones too, not those under ``TYPE_CHECKING``) is an edge, and a cycle is a
+    circle of modules that need each other, hidden or not by a lazy import. ``from pkg import name``
+    is an edge to the submodule ``pkg.name`` when that is a module, else to ``pkg``.
     """
     root = package.parent
     modules: dict[str, tuple[Path, bool]] = {}
@@ -111,6 +113,8 @@ def module_import_graph(package: Path) -> nx.DiGraph:
                     visit(node.finalbody)
                 elif isinstance(node, (ast.With, ast.For, ast.While)):
                     visit(node.body)
+                elif lazy and isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                    visit(node.body)
 
         visit(ast.parse(path.read_text(), filename=str(path)).body)
     return graph
@@ -129,6 +133,51 @@ def test_the_checker_finds_a_cycle_and_ignores_lazy_imports(tmp_path):
     assert set(graph.edges) == {("pkg.a", "pkg.sub.b"), ("pkg.sub", "pkg.sub.b"), ("pkg.sub.b", "pkg.c"),
                                 ("pkg.c", "pkg.sub.b")}
     assert sorted(map(sorted, nx.simple_cycles(graph))) == [["pkg.c", "pkg.sub.b"]]
+
+
+def test_the_lazy_checker_sees_function_level_imports(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from . import b\n")
+    (pkg / "b.py").write_text("class K:\n    def f(self):\n        from .a import x\n")
+    assert nx.is_directed_acyclic_graph(module_import_graph(pkg))
+    assert sorted(map(sorted, nx.simple_cycles(module_import_graph(pkg, lazy=True)))) == [["pkg.a", "pkg.b"]]
+
+
+def test_no_circles_through_lazy_imports():
+    graph = module_import_graph(PACKAGE, lazy=True)
+    cycles = sorted(sorted(c) for c in nx.simple_cycles(graph) if not _package_init_cycle(c))
+    assert cycles == [], f"import circles (function-level imports included): {cycles}"
+
+
+def _package_init_cycle(cycle: list[str]) -> bool:
+    """A package's ``__init__`` re-exporting a submodule that imports a sibling through the
+    package (``from . import x``) is not a circle of two modules that need each other."""
+    return len(cycle) == 2 and any(a.startswith(b + ".") or b.startswith(a + ".") for a, b in [cycle])
+
+
+def private_imports(package: Path) -> list[str]:
+    """``module: from X import _name`` for every import of an underscore name of another module
+    of the package (dunder names and the package's private ``_warnings`` style modules aside)."""
+    root = package.parent
+    found = []
+    for f in sorted(package.rglob("*.py")):
+        rel = f.relative_to(root).as_posix()
+        for node in ast.walk(ast.parse(f.read_text(), filename=str(f))):
+            if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").startswith(package.name)):
+                for alias in node.names:
+                    if alias.name.startswith("_") and not alias.name.startswith("__"):
+                        found.append(f"{rel}: from {'.' * node.level}{node.module or ''} import {alias.name}")
+    return found
+
+
+def test_no_private_names_across_modules(tmp_path):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "a.py").write_text("from .b import _hidden, public\nfrom . import _mod\n")
+    assert private_imports(pkg) == ["pkg/a.py: from .b import _hidden", "pkg/a.py: from . import _mod"]
+    assert private_imports(PACKAGE) == []
 
 
 def test_no_import_cycles_between_the_package_modules():

@@ -6,7 +6,7 @@ import numpy as np
 from .frames import rot2, wrap_angle
 
 
-def _check_finite(x: np.ndarray, name: str) -> None:
+def check_finite(x: np.ndarray, name: str) -> None:
     """Raise ``ValueError`` naming ``name`` when ``x [N, D]`` holds NaN or inf (they would
     silently turn every aligned pose into NaN)."""
     ok = np.isfinite(x)
@@ -40,8 +40,8 @@ def align_se2(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     dst = np.asarray(dst, dtype=np.float64)
     if src.ndim != 2 or src.shape[1] != 2 or src.shape != dst.shape or len(src) == 0:
         raise ValueError(f"src and dst must both be [N, 2] with N >= 1, got {src.shape} and {dst.shape}")
-    _check_finite(src, "src")
-    _check_finite(dst, "dst")
+    check_finite(src, "src")
+    check_finite(dst, "dst")
     mu_s, mu_d = src.mean(axis=0), dst.mean(axis=0)
     s, d = src - mu_s, dst - mu_d
     cross = np.sum(s[:, 0] * d[:, 1] - s[:, 1] * d[:, 0])
@@ -63,7 +63,7 @@ def align_poses(poses: np.ndarray, ref: np.ndarray) -> np.ndarray:
     poses, ref = np.asarray(poses, dtype=np.float64), np.asarray(ref, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 3 or poses.shape != ref.shape:
         raise ValueError(f"poses and ref must both be [N, 3], got {poses.shape} and {ref.shape}")
-    _check_finite(poses, "poses")
-    _check_finite(ref, "ref")
+    check_finite(poses, "poses")
+    check_finite(ref, "ref")
     rot, t = align_se2(poses[:, :2], ref[:, :2])
     return np.column_stack([poses[:, :2] @ rot.T + t, wrap_angle(poses[:, 2] + np.arctan2(rot[1, 0], rot[0, 0]))])

@@ -88,7 +88,8 @@ def wrap_pad_width(x: Tensor, pad: int) -> Tensor:
     return torch.cat([x[..., -pad:], x, x[..., :pad]], dim=-1)
 
 
-def _halve(size: int, times: int) -> int:
+def halve_resolution(size: int, times: int) -> int:
+    """A feature map's side after ``times`` stride-2 layers of these trunks, from ``size`` pixels."""
     # Every stride-2 layer here (k3 p1, k5 p2, k7 p3, k1 p0 and the max-pool) maps h to ceil(h / 2).
     for _ in range(times):
         size = (size + 1) // 2
@@ -190,7 +191,7 @@ class Trunk(nn.Module):
         out = []
         for c, s in zip(self.channels, self.strides):
             n = s.bit_length() - 1  # log2(s) stride-2 layers
-            out.append((c, _halve(image_height, n), _halve(2 * image_height, n)))
+            out.append((c, halve_resolution(image_height, n), halve_resolution(2 * image_height, n)))
         return out
 
     def load_weights(self, path: str | Path) -> None:

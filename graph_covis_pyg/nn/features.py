@@ -37,7 +37,7 @@ from .backbones import (
     STAGES,
     CircularWidthConv2d,
     Trunk,
-    _halve,
+    halve_resolution,
     build_trunk,
     wrap_pad_width,
 )
@@ -276,7 +276,7 @@ class FeatureExtractor(nn.Module):
             _HeightCompression(c, compress_channels, norm_layer) for c in self.trunk.channels
         )
         # Stage k (0-based) has k + 2 halvings in the trunk, then 4 in the compression.
-        heights = [_halve(image_height, k + 2 + _NUM_COMPRESS) for k in self.stage_indices]
+        heights = [halve_resolution(image_height, k + 2 + _NUM_COMPRESS) for k in self.stage_indices]
         self.compressed_channels = compress_channels * sum(heights)
         self.input_proj = nn.Linear(self.compressed_channels, d_model)
         self.register_buffer("pos_encoding", sinusoidal_encoding(num_columns, d_model), persistent=False)
