@@ -115,7 +115,7 @@ def predict_group(
     model: GraphCoVis, images: Tensor | Sequence[np.ndarray], *, edge_index: Tensor | None = None,
     hypotheses: str = "selected", origins: str = "select",
 ) -> GroupPrediction:
-    """Graph-CoVis poses of one group with origin selection (SPEC §4).
+    """Graph-CoVis poses of one group with origin selection (paper §3.7).
 
     ψ is computed once per panorama; the ``N`` origin hypotheses (panorama ``o`` placed first)
     run as one batched graph; the hypothesis whose origin has the highest mean predicted

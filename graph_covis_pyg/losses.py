@@ -1,4 +1,4 @@
-r"""Training losses of Graph-CoVis and CoVisPose (paper §3.5; ``SPEC.md`` §4).
+r"""Training losses of Graph-CoVis and CoVisPose (paper §3.6).
 
 Node terms (Graph-CoVis), per group then averaged over the groups of the batch:
 

@@ -1,4 +1,4 @@
-r"""Pose-estimation metrics (SPEC §6): ATE / ARE after SE(2) alignment, and group connectivity."""
+r"""Pose-estimation metrics (paper §4.2): ATE / ARE after SE(2) alignment, and group connectivity."""
 from __future__ import annotations
 
 from typing import Any
@@ -88,6 +88,6 @@ def summarize(errors: Any) -> dict[str, float]:
 
 def group_connectivity(scores: Any) -> dict[str, float | bool]:
     """``{'fully_connected': bool, 'connectivity_percent': float}`` of a group's pair
-    co-visibility scores ``[N, N]`` (SPEC §2: a pair is connected when its score > 0.1)."""
+    co-visibility scores ``[N, N]`` (paper §4.3: a pair is connected when its score > 0.1)."""
     s = np.asarray(scores.detach().cpu() if hasattr(scores, "detach") else scores, dtype=np.float64)
     return {"fully_connected": is_fully_connected(s), "connectivity_percent": connectivity_percent(s)}

@@ -1,4 +1,4 @@
-"""ATE / ARE after SE(2) alignment, summaries and group connectivity (SPEC §6)."""
+"""ATE / ARE after SE(2) alignment, summaries and group connectivity."""
 from __future__ import annotations
 
 import numpy as np

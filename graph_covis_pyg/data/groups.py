@@ -229,7 +229,7 @@ class GroupDataset(Dataset):
 
     * ``train``: item ``k`` of epoch ``e`` draws a random space that has enough panoramas, a
       random subset of a random size from ``group_sizes`` in random order (random origin) and, with
-      ``augment``, a random roll of every panorama (SPEC §4). The draw is a pure function of
+      ``augment``, a random roll of every panorama (paper §3.5). The draw is a pure function of
       ``(seed, epoch, k)``, so a resumed run sees the same groups; call :meth:`set_epoch`.
     * ``eval``: a fixed, seeded list of up to ``groups_per_size`` distinct groups per size, drawn
       without replacement over (space, subset), no augmentation (:attr:`groups`).

@@ -1,4 +1,4 @@
-r"""Least-squares rigid alignment in 2-D (Arun / Umeyama without scale, SPEC §6)."""
+r"""Least-squares rigid alignment in 2-D (Arun / Umeyama without scale, paper §4.2)."""
 from __future__ import annotations
 
 import numpy as np
@@ -54,7 +54,7 @@ def align_se2(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 def align_poses(poses: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """``poses [N, 3]`` (x m, y m, yaw rad) moved by the :func:`align_se2` motion of their
     positions onto ``ref [N, 3]``'s: positions mapped, the motion's angle added to the (wrapped)
-    yaws. The alignment the metrics use (SPEC §6).
+    yaws. The alignment the metrics use (paper §4.2).
 
     Raises:
         ValueError: shapes other than two equal ``[N, 3]``, or a NaN or infinite value (the

@@ -1,4 +1,4 @@
-r"""Dense column-wise labels of panorama pairs (CoVisPose representation, SPEC §2).
+r"""Dense column-wise labels of panorama pairs (the CoVisPose representation, paper §3.4).
 
 For each of the ``W`` feature columns ``u`` of pano ``i`` (column centres), the horizontal
 ray of the column is cast from camera ``i`` against the space's walls and occluders; its first
@@ -39,7 +39,7 @@ from .frames import (
 )
 from .raycast import VISIBILITY_EPS, cast_rays, polygon_segments, segment_visible
 
-#: A pair is *connected* when its co-visibility score exceeds this (SPEC §2).
+#: A pair is *connected* when its co-visibility score exceeds this (paper §4.3).
 CONNECTED_THRESHOLD = 0.1
 
 
@@ -138,7 +138,7 @@ def boundary_angles(space: SpaceLike, pano: PanoLike, width: int) -> np.ndarray:
 def pair_labels(
     space: SpaceLike, pano_i: PanoLike, pano_j: PanoLike, width: int, eps: float = VISIBILITY_EPS
 ) -> PairLabels:
-    """Dense labels of pano ``i``'s ``width`` columns toward pano ``j`` (SPEC §2).
+    """Dense labels of pano ``i``'s ``width`` columns toward pano ``j`` (paper §3.4).
 
     Args:
         space: walls and occluders (metres, world frame).

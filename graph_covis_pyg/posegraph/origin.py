@@ -19,7 +19,7 @@ def check_origin(origin: int, n: int) -> None:
 
 
 def select_origin(covis: np.ndarray) -> int:
-    """The origin rule (the Graph-CoVis paper, §3): the panorama of highest mean predicted
+    """The origin rule (paper §3.7): the panorama of highest mean predicted
     co-visibility ``covis [N, N]`` with the others (diagonal ignored; ties: the lowest index)."""
     n = covis.shape[0]
     off = covis + np.diag(np.full(n, -np.inf))

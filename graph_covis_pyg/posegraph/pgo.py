@@ -74,7 +74,7 @@ def pose_graph_optimization(
     init: np.ndarray | None = None,
     min_score: float | None = None,
 ) -> np.ndarray:
-    """Pose-graph optimisation baseline with GTSAM ``Pose2`` (the Graph-CoVis paper, §4.2).
+    """Pose-graph optimisation baseline with GTSAM ``Pose2`` (paper §4.1 and its supplementary §C).
 
     Factors: a ``BetweenFactorPose2`` with measurement ``rel_pose[i, j]`` and
     sigmas :data:`BETWEEN_SIGMAS` (0.3 m, 0.3 m, 0.3 rad) for every ordered pair

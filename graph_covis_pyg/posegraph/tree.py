@@ -105,7 +105,7 @@ def _greedy_tree(pred: PairPredictions, origin: int) -> list[Pair]:
 
 
 def greedy_spanning_tree(pred: PairPredictions, origin: int = 0) -> tuple[np.ndarray, list[Pair]]:
-    """Greedy spanning-tree baseline (the Graph-CoVis paper, §4.2).
+    """Greedy spanning-tree baseline (paper §4.1).
 
     Pairs are taken by symmetric predicted co-visibility (:meth:`PairPredictions.pair_score`),
     highest first; a pair becomes a tree edge when it joins two components

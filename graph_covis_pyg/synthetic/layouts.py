@@ -6,7 +6,7 @@ in :mod:`graph_covis_pyg.geometry.frames`). :mod:`.writer` turns it into ZInD's 
 A *space* (one ZInD complete room) is a rectangle, an L, a T or a U, some of them with chamfered
 corners (two 135° corners each, so not every space is Manhattan), 3–10 m across, with a
 ceiling 2.4–3.0 m high. Some spaces get a full-height occluder inside (a pillar or a kitchen-wall
-block): full height so that the image and the SPEC labels, which treat ``internal`` polygons as
+block): full height so that the image and the dense labels (:mod:`graph_covis_pyg.geometry.labels`), which treat ``internal`` polygons as
 occluding the floor-wall boundary, agree. Most spaces hold 3–8 panoramas at random positions
 (at least :data:`WALL_CLEARANCE` from every wall and occluder) with random yaw and camera heights
 of 1.3–1.7 m; a few hold only 1 or 2. Cameras in different arms of an L, T or U, or on both sides

@@ -8,7 +8,7 @@ samples those materials per home and per space (:class:`RealScene`) and evaluate
 at world points; :mod:`.shading` ray-casts and lights them, :mod:`.photo` develops the image.
 
 Geometry is the layout's: a space's walls and occluders are exactly the segments of the
-``"basic"`` style, so the floor-wall boundary in the image is the SPEC label. Where a wall
+``"basic"`` style, so the floor-wall boundary in the image is the label of :mod:`graph_covis_pyg.geometry.labels`. Where a wall
 segment is a kitchen counter run, the segment is the cabinets' front (as ZInD annotators trace
 the floor-wall boundary along the cabinet base); counter top, backsplash and upper cabinets lie
 behind it. Open doorways show a simple room beyond the door line; the floor seen through them

@@ -1,7 +1,7 @@
 r"""Write a :class:`~.layouts.HomeLayout` and its panoramas as a ZInD tour folder.
 
 Output: ``<tour>/zind_data.json`` and ``<tour>/panos/<pano_id>.jpg``, in ZInD's own format
-(SPEC §1) so that :func:`graph_covis_pyg.data.read_zind_tour` reads it unchanged:
+(docs/data.md; conventions in :mod:`graph_covis_pyg.geometry.frames`) so that :func:`graph_covis_pyg.data.read_zind_tour` reads it unchanged:
 
 * per pano, local coordinates in **camera-height units** of the pano's own frame:
   ``l = R(yaw)^T (p - xy) / h`` for world metres ``p``, camera ``xy`` and height ``h``;

@@ -452,7 +452,7 @@ def _visible(cam: np.ndarray, pts: np.ndarray, edges: np.ndarray, eps: float = 1
 
 
 def test_sample_image_colours_agree_under_spec_convention(sample_tours: dict[bool, Any]) -> None:
-    """SPEC §1: wall points seen by two panos have similar colours in both images with the
+    """Wall points seen by two panos have similar colours in both images with the
     azimuth convention az = atan2(-x, y), clearly more so than with the mirrored one."""
     space = _space(sample_tours[False], ROOM_06)
     height = 128

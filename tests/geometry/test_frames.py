@@ -1,4 +1,4 @@
-"""Conventions of graph_covis_pyg.geometry.frames (SPEC §1)."""
+"""Conventions of graph_covis_pyg.geometry.frames."""
 from __future__ import annotations
 
 import numpy as np
@@ -26,7 +26,7 @@ def test_wrap_angle_edges() -> None:
 
 
 def test_azimuth_direction_conventions() -> None:
-    # Centre column along local +y, azimuth +pi/2 along -x (SPEC §1: az = atan2(-x, y)).
+    # Centre column along local +y, azimuth +pi/2 along -x (az = atan2(-x, y)).
     np.testing.assert_allclose(F.azimuth_to_direction(0.0), [0.0, 1.0], atol=1e-15)
     np.testing.assert_allclose(F.azimuth_to_direction(np.pi / 2), [-1.0, 0.0], atol=1e-15)
     assert F.direction_to_azimuth(np.array([1.0, 0.0])) == pytest.approx(-np.pi / 2)

@@ -1,4 +1,4 @@
-"""Dense pair labels (SPEC §2) on hand-made rooms with hand-computed answers."""
+"""Dense pair labels on hand-made rooms with hand-computed answers."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,5 +1,5 @@
 """Labels on the real ZInD sample tour: validity on every pair, and a photometric check that
-corresponding boundary points look alike in both images (SPEC §1-2)."""
+corresponding boundary points look alike in both images."""
 from __future__ import annotations
 
 from pathlib import Path

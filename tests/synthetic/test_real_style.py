@@ -101,7 +101,7 @@ def test_written_labels_and_manifest(tmp_path):
 
 def test_floor_in_the_image_ends_at_the_labelled_boundary(monkeypatch):
     """Paint every floor pure red: in each column the red run that starts at the nadir ends at
-    the SPEC label's floor-wall boundary (open doorways, counters and cabinets lie above it)."""
+    the labelled floor-wall boundary (open doorways, counters and cabinets lie above it)."""
     red = lambda scene, x, y: np.tile(np.float32([1, 0, 0]), (len(x), 1))  # noqa: E731
     monkeypatch.setattr(shading, "floor_albedo", red)
     checked = 0

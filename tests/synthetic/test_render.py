@@ -1,4 +1,4 @@
-"""Ray-cast renderer: the image agrees with the SPEC labels and with itself across views."""
+"""Ray-cast renderer: the image agrees with the dense labels and with itself across views."""
 from __future__ import annotations
 
 from types import SimpleNamespace
