@@ -47,6 +47,8 @@ class GroupPrediction:
         matching: ``"matches"`` and ``"hybrid"`` only: what the matches gave
             (:class:`~graph_covis_pyg.posegraph.MatchGraphInfo` from :func:`predict_matches`,
             :class:`~graph_covis_pyg.posegraph.HybridInfo` from :func:`predict_hybrid`).
+        snapped: ``+manhattan`` methods only: ``[N]`` bool, the panoramas whose yaw the Manhattan
+            snap set (:mod:`graph_covis_pyg.posegraph.snap`).
     """
 
     poses: np.ndarray
@@ -56,6 +58,7 @@ class GroupPrediction:
     hypotheses: np.ndarray | None = None
     method: str = "graphcovis"
     matching: MatchGraphInfo | HybridInfo | None = None
+    snapped: np.ndarray | None = None
 
 
 def as_images(images: Tensor | Sequence[np.ndarray]) -> Tensor:

@@ -30,9 +30,10 @@ if TYPE_CHECKING:
     from .inference import GroupPrediction
     from .matching.match import Matcher
     from .posegraph.matches import MatchGraphParams
+    from .geometry.manhattan import ManhattanYaw
     from .posegraph.measurements import MatchEdge, PairPredictions
 
-__all__ = ["Method", "METHODS", "GroupRun", "run_method", "method", "ORIGINS", "DEFAULT_CAMERA_HEIGHT"]
+__all__ = ["Method", "METHODS", "SNAPPED", "MANHATTAN_SUFFIX", "GroupRun", "run_method", "method", "ORIGINS", "DEFAULT_CAMERA_HEIGHT"]
 
 #: How Graph-CoVis's origin hypotheses become one answer (:func:`~graph_covis_pyg.inference.predict_group`).
 ORIGINS = ("select", "average")
@@ -51,6 +52,7 @@ class Method:
         needs_matches: whether it needs feature matches (the optional ``[matching]`` extra).
         in_paper: whether the Graph-CoVis paper reports it (rows with published numbers).
         run: ``run(group_run) -> GroupPrediction``.
+        base: for a ``+manhattan`` method, the method it snaps (else ``None``).
     """
 
     name: str
@@ -59,6 +61,12 @@ class Method:
     needs_matches: bool
     in_paper: bool
     run: Callable[["GroupRun"], "GroupPrediction"]
+    base: str | None = None
+
+    @property
+    def needs_manhattan(self) -> bool:
+        """Whether it reads the panoramas' Manhattan yaws (from the image files)."""
+        return self.base is not None
 
 
 class GroupRun:
@@ -83,6 +91,11 @@ class GroupRun:
         params: the match pose graphs' settings (default: ``None``,
             :data:`~graph_covis_pyg.posegraph.matches.DEFAULT_PARAMS`).
         columns: columns of the (NaN) boundary of predictions without a model (default: 256).
+        manhattan: ``"auto"``, ``"on"`` or ``"off"``, how ``+manhattan`` methods snap
+            (:data:`~graph_covis_pyg.posegraph.snap.MANHATTAN_MODES`; default: ``"auto"``).
+        manhattan_paths: the ``N`` files the Manhattan yaws are read from (default: ``paths``):
+            a finer copy of the images where ``paths`` are small renders.
+        manhattan_memo: a memo of Manhattan yaws by file, shared by groups with common panoramas.
     """
 
     def __init__(
@@ -91,6 +104,8 @@ class GroupRun:
         camera_heights: Sequence[float] | float = DEFAULT_CAMERA_HEIGHT, matcher: "Matcher | None" = None,
         edge_memo: MutableMapping[tuple[str, str], "MatchEdge | None"] | None = None, origins: str = "select",
         knn: int | None = None, params: "MatchGraphParams | None" = None, columns: int = 256,
+        manhattan: str = "auto", manhattan_paths: Sequence[str | os.PathLike] | None = None,
+        manhattan_memo: MutableMapping[str, "ManhattanYaw"] | None = None,
     ) -> None:
         if origins not in ORIGINS:
             raise ValueError(f"origins: expected one of {ORIGINS}, got {origins!r}")
@@ -106,6 +121,10 @@ class GroupRun:
         self.knn = knn
         self._params = params
         self.columns = columns
+        self.manhattan_mode = manhattan
+        self.manhattan_paths = None if manhattan_paths is None else list(manhattan_paths)
+        self.manhattan_memo = manhattan_memo
+        self._runs: dict[str, "GroupPrediction"] = {}
 
     @property
     def n(self) -> int:
@@ -162,9 +181,22 @@ class GroupRun:
 
         return match_group_edges(self.matcher, self.paths, self.camera_heights, self.edge_memo)
 
+    @functools.cached_property
+    def manhattan(self) -> "list[ManhattanYaw]":
+        """Each panorama's Manhattan yaw (:func:`graph_covis_pyg.posegraph.snap.manhattan_of_files`)."""
+        files = self.manhattan_paths if self.manhattan_paths is not None else self.paths
+        if files is None:
+            raise ValueError("a +manhattan method needs the group's image files")
+        from .posegraph.snap import manhattan_of_files
+
+        return manhattan_of_files(files, self.manhattan_memo)
+
     def run(self, name: str) -> "GroupPrediction":
-        """The prediction of method ``name`` (:data:`METHODS`)."""
-        return method(name).run(self)
+        """The prediction of method ``name`` (:data:`METHODS` or :data:`SNAPPED`), computed once
+        per group (a snapped method reuses its base method's)."""
+        if name not in self._runs:
+            self._runs[name] = method(name).run(self)
+        return self._runs[name]
 
 
 def _graphcovis(g: GroupRun) -> "GroupPrediction":
@@ -202,16 +234,34 @@ METHODS: dict[str, Method] = {m.name: m for m in (
 )}
 
 
+#: Suffix of the snapped variant of every method (``graphcovis+manhattan``, ...).
+MANHATTAN_SUFFIX = "+manhattan"
+
+
+def _snapped(base: Method) -> Method:
+    def run(g: GroupRun) -> "GroupPrediction":
+        from .posegraph.snap import snap_prediction
+
+        return snap_prediction(g.run(base.name), g.manhattan, g.manhattan_mode)
+
+    return Method(base.name + MANHATTAN_SUFFIX, base.label + " + Manhattan", base.checkpoint, base.needs_matches,
+                  False, run, base=base.name)
+
+
+#: Every method snapped to the panoramas' Manhattan yaws (:mod:`graph_covis_pyg.posegraph.snap`).
+SNAPPED: dict[str, Method] = {m.name: m for m in map(_snapped, list(METHODS.values()))}
+
+
 def method(name: str) -> Method:
     """The :class:`Method` called ``name``.
 
     Raises:
         ValueError: an unknown name (the message lists the known ones).
     """
-    try:
-        return METHODS[name]
-    except KeyError:
-        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {name!r}") from None
+    found = METHODS.get(name) or SNAPPED.get(name)
+    if found is None:
+        raise ValueError(f"method: expected one of {', '.join([*METHODS, *SNAPPED])}, got {name!r}")
+    return found
 
 
 def run_method(name: str, images: "Tensor | np.ndarray | None", models: Mapping[str, Any] | None = None,
