@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from graph_covis_pyg._warnings import quiet_upstream_warnings
-from graph_covis_pyg.cli import int_at_least, positive_int
+from graph_covis_pyg.cli_types import int_at_least, int_in_range, positive_int
 
 
 class _OneLineParser(argparse.ArgumentParser):

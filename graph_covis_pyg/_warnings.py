@@ -12,9 +12,13 @@ __all__ = ["UPSTREAM_WARNINGS", "quiet_upstream_warnings"]
 
 #: ``(message regex, category, module regex)`` of each silenced warning. ``torch_geometric``
 #: scripts a few functions with ``torch.jit.script`` at import time, which torch >= 2.9 reports
-#: as deprecated (attributed to ``torch.jit._script``, or to the caller in another torch release).
+#: as deprecated (attributed to ``torch.jit._script``, or to the caller in another torch release);
+#: ``torch.load`` warns about a raw pickle's protocol before refusing it.
 UPSTREAM_WARNINGS: tuple[tuple[str, type[Warning], str], ...] = (
     (r"`torch\.jit\.script` is (deprecated|not supported in Python)", FutureWarning, r"torch(_geometric)?(\.|$)"),
+    # torch.load(weights_only=True) of a raw pickle (not torch's zip format) warns before failing;
+    # the checkpoint loader then says in one line that the file is not a checkpoint of ours.
+    (r"Detected pickle protocol \d+ in the checkpoint", UserWarning, r"torch(\.|$)"),
 )
 
 

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from . import __version__
 from ._warnings import quiet_upstream_warnings
+from .cli_types import int_at_least, positive_int
 from .config import PRESETS
 from .errors import GraphCovisError, UsageError
 
@@ -33,29 +34,6 @@ __all__ = ["UsageError", "build_parser", "int_at_least", "main", "positive_int",
 
 #: One-line description of the command, in ``graph-covis --help``.
 DESCRIPTION = "Train Graph-CoVis and CoVisPose models and predict the poses of your own 360° panoramas."
-
-
-def int_at_least(minimum: int, *, even: bool = False):
-    """An argparse ``type=`` for whole numbers >= ``minimum`` (and even, with ``even``): a
-    ``str -> int`` function raising :class:`argparse.ArgumentTypeError` (so that argparse names
-    the option in its error) on anything else."""
-    want = f"an even whole number >= {minimum}" if even else f"a whole number >= {minimum}"
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = None
-        if value is None or value < minimum or (even and value % 2):
-            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}")
-        return value
-
-    parse.__name__ = want.replace(" ", "_")  # argparse's fallback message names the type
-    return parse
-
-
-#: argparse ``type=`` of options that take a whole number >= 1.
-positive_int = int_at_least(1)
 
 
 def _train_parser(sub) -> None:
@@ -461,19 +439,28 @@ def main(argv: list[str] | None = None) -> int:
     other of the package's own errors (:class:`~graph_covis_pyg.errors.GraphCovisError`: a
     corrupt or wrong-kind checkpoint, a ZInD file off the format) or a missing or existing file
     while running prints one ``graph-covis COMMAND: error: ...`` line on stderr and returns 2.
+    Ctrl-C (``KeyboardInterrupt``) prints one ``graph-covis COMMAND: interrupted`` line and
+    returns 130 (the shell's code for SIGINT); files are written atomically, so none is left half
+    written.
     """
-    quiet_upstream_warnings()  # before anything imports torch_geometric
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    check = getattr(args, "check_args", None)
-    if check is not None:
-        check(args)
+    command = "graph-covis"
     try:
-        return args.func(args)
-    except (GraphCovisError, FileNotFoundError, FileExistsError) as exc:
-        # Library messages (torch's unpickling errors) can span lines; the contract is one line.
-        print(f"graph-covis {args.command}: error: " + " ".join(str(exc).split()), file=sys.stderr)
-        return 2
+        quiet_upstream_warnings()  # before anything imports torch_geometric
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        command = f"graph-covis {args.command}"
+        check = getattr(args, "check_args", None)
+        if check is not None:
+            check(args)
+        try:
+            return args.func(args)
+        except (GraphCovisError, FileNotFoundError, FileExistsError) as exc:
+            # Library messages (torch's unpickling errors) can span lines; the contract is one line.
+            print(f"{command}: error: " + " ".join(str(exc).split()), file=sys.stderr)
+            return 2
+    except KeyboardInterrupt:
+        print(f"{command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -11,6 +11,10 @@ Every config of the package (:class:`~graph_covis_pyg.models.config.FeatureConfi
   values of the wrong type raise ``ValueError`` naming the dotted key (``feature.colour``).
 - ``cfg.override({"feature.num_columns": 64})``: a copy with dotted keys changed (checked the
   same way).
+- Ranges: every number field is checked against the class's :attr:`Config.ranges` (a
+  :class:`Range` per field name), and every float must be finite; the error names the dotted key
+  (``model.num_layers: must be >= 1, got -3``). This is the one place where values are checked
+  field by field; a config's ``__post_init__`` checks only how fields combine.
 
 Config files (:func:`load_config_file`) are TOML (``.toml``, read with the standard library's
 ``tomllib``, Python 3.11 or later, else the ``tomli`` package) or JSON (any other suffix);
@@ -26,21 +30,61 @@ import typing
 from pathlib import Path
 from typing import Any, ClassVar, Mapping, TypeVar
 
-__all__ = ["Config", "PRESETS", "merge_nested", "nest_dotted", "parse_value", "load_config_file", "to_toml"]
+__all__ = ["Config", "Range", "PRESETS", "merge_nested", "nest_dotted", "parse_value", "load_config_file", "to_toml"]
 
 #: The named presets every config has.
 PRESETS = ("paper", "cpu", "lite0")
 C = TypeVar("C", bound="Config")
 
 
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """The allowed values of a number field: ``low <= x <= high`` (``<`` with ``low_open`` /
+    ``high_open``); ``None``: no bound. NaN is never in a range."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+
+    def problem(self, value: float) -> str | None:
+        """Why ``value`` is outside the range (``"must be >= 1"``), or ``None`` when it is inside."""
+        ok = value == value  # not NaN
+        if self.low is not None:
+            ok = ok and (value > self.low if self.low_open else value >= self.low)
+        if self.high is not None:
+            ok = ok and (value < self.high if self.high_open else value <= self.high)
+        if ok:
+            return None
+        lo = None if self.low is None else f"{'>' if self.low_open else '>='} {self.low:g}"
+        hi = None if self.high is None else f"{'<' if self.high_open else '<='} {self.high:g}"
+        return "must be " + " and ".join(b for b in (lo, hi) if b)
+
+
+#: Common ranges.
+AT_LEAST_0 = Range(0)
+AT_LEAST_1 = Range(1)
+POSITIVE = Range(0, low_open=True)
+UNIT = Range(0, 1)  # [0, 1]
+DROPOUT = Range(0, 1, high_open=True)  # [0, 1)
+
+
 class Config:
     """Base of the package's typed configs (mix into a ``@dataclass``).
 
-    Subclasses give ``_preset(name)`` for the names in :attr:`presets`.
+    Subclasses give ``_preset(name)`` for the names in :attr:`presets` and :attr:`ranges`.
+    Subclasses that define ``__post_init__`` call ``super().__post_init__()`` first.
     """
 
     #: the preset names ``preset`` accepts
     presets: ClassVar[tuple[str, ...]] = PRESETS
+    #: the allowed values of number fields (list fields: of each element), by field name
+    ranges: ClassVar[Mapping[str, Range]] = {}
+
+    def __post_init__(self) -> None:
+        """Check every field against :attr:`ranges` (and floats for finiteness), naming the
+        field ``ClassName.field`` (:meth:`from_dict` names it by its dotted key before this)."""
+        _check_ranges(type(self), {f: getattr(self, f) for f in self.field_names()}, type(self).__name__)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested ``dict`` (JSON-serialisable)."""
@@ -110,7 +154,25 @@ def _check(cls: type[Config], d: Any, where: str, *, partial: bool) -> dict[str,
         if key not in names:
             raise ValueError(f"{where}.{key}: unknown key; {cls.__name__} has {', '.join(names)}")
         out[key] = _coerce(f"{where}.{key}", hints[key], value, partial=partial)
+    _check_ranges(cls, out, where)
     return out
+
+
+def _check_ranges(cls: type[Config], values: Mapping[str, Any], where: str) -> None:
+    """Refuse a non-finite float or a number outside ``cls.ranges`` among ``values`` (field
+    name -> value; lists element by element), naming the dotted key ``where.field``."""
+    for key, value in values.items():
+        items = list(enumerate(value)) if isinstance(value, list) else [(None, value)]
+        rng = cls.ranges.get(key)
+        for i, v in items:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                continue
+            name = f"{where}.{key}" + ("" if i is None else f"[{i}]")
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"{name}: must be a finite number, got {v}")
+            why = rng.problem(v) if rng is not None else None
+            if why is not None:
+                raise ValueError(f"{name}: {why}, got {v}")
 
 
 def _coerce(name: str, hint: Any, value: Any, *, partial: bool = False) -> Any:

@@ -18,6 +18,8 @@ Functions:
     default_file_mode: the permission bits ``open(path, "w")`` would give (``0o666`` minus umask).
     cleanup_partials: remove temporary files left by killed writers.
     fsync_dir, sync_tree, replace_dir: durable folders.
+    check_output_path: before any work, refuse an output path that is one of the command's
+        inputs or cannot be written.
 """
 from __future__ import annotations
 
@@ -28,11 +30,13 @@ import os
 import shutil
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["file_sha256", "TMP_SUFFIX", "atomic_open", "atomic_write_bytes", "atomic_write_text", "atomic_write_json",
+from .errors import UsageError
+
+__all__ = ["check_output_path", "same_file", "file_sha256", "TMP_SUFFIX", "atomic_open", "atomic_write_bytes", "atomic_write_text", "atomic_write_json",
            "default_file_mode", "cleanup_partials", "fsync_dir", "sync_tree", "replace_dir"]
 
 TMP_SUFFIX = ".tmp"
@@ -113,8 +117,13 @@ def atomic_write_text(path: str | os.PathLike, text: str, **kw: Any) -> None:
 
 def atomic_write_json(path: str | os.PathLike, value: Any, *, indent: int | None = 1, **kw: Any) -> None:
     """Write ``value`` as JSON (plus a final newline) atomically. Keyword arguments go to
-    :func:`atomic_open`."""
-    atomic_write_text(path, json.dumps(value, indent=indent) + "\n", **kw)
+    :func:`atomic_open`.
+
+    Raises:
+        ValueError: ``value`` holds a NaN or infinite float, which standard JSON cannot hold
+            (nothing is written).
+    """
+    atomic_write_text(path, json.dumps(value, indent=indent, allow_nan=False) + "\n", **kw)
 
 
 def cleanup_partials(folder: str | os.PathLike, name: str | None = None, *, min_age_s: float = 3600.0) -> list[Path]:
@@ -193,3 +202,97 @@ def file_sha256(path: str | os.PathLike) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    """Whether ``a`` and ``b`` name one existing file or folder: the same path, a symlink to it
+    or a hard link (same device and inode, :func:`os.path.samefile`); ``False`` when either is missing."""
+    try:
+        return os.path.samefile(a, b)
+    except (OSError, ValueError):  # missing, unreadable, or a name with a NUL byte
+        return False
+
+
+def _inside(child: Path, folder: Path) -> bool:
+    """Whether the existing or future path ``child`` lies in ``folder`` or is it (symlinks resolved)."""
+    try:
+        child, folder = child.resolve(), folder.resolve()
+    except (OSError, RuntimeError, ValueError):
+        return False
+    return child == folder or folder in child.parents
+
+
+def check_output_path(
+    path: str | os.PathLike,
+    *,
+    inputs: Sequence[str | os.PathLike | None] = (),
+    what: str = "--out",
+    folder: bool = False,
+    writes: Sequence[str] | None = (),
+    make_parents: bool = True,
+) -> Path:
+    """Check an output path before any work is done; returns it as a :class:`~pathlib.Path`.
+
+    Refuses an output that is one of the command's ``inputs`` (the same path, a symlink to it or a
+    hard link to it, which writing would replace) and one that cannot be written: the nearest
+    existing folder is probed by creating and removing a temporary file named as
+    :func:`atomic_open` names its own, since permission bits alone do not tell (``/proc``,
+    read-only mounts, the superuser).
+
+    Args:
+        path: the output file, or with ``folder`` the output folder.
+        inputs: files and folders the command reads (``None`` entries are skipped).
+        what: how the message names the output (e.g. ``"--json"``).
+        folder: ``path`` is a folder the command writes files into.
+        writes: with ``folder``, the names of the files written in it (an input among them is
+            refused); ``None``: the whole folder is replaced, so any input in it is refused.
+            An input that is the folder itself is always refused.
+        make_parents: the command creates missing parent folders (default); ``False`` refuses
+            a missing parent folder.
+
+    Raises:
+        UsageError: one line ``WHAT PATH: <reason>``.
+    """
+    out = Path(path)
+    where = f"{what} {os.fspath(path)}"
+    text = os.fspath(path)
+    if "\0" in text or not text:
+        raise UsageError(f"{where}: not a valid path")
+    if not folder:
+        if out.is_dir():
+            raise UsageError(f"{where}: is a folder; give a file name")
+        if text.endswith(("/", os.sep)):
+            raise UsageError(f"{where}: names a folder; give a file name")
+    elif out.exists() and not out.is_dir():
+        raise UsageError(f"{where}: exists and is not a folder")
+    for given in inputs:
+        if given is None or not os.fspath(given):
+            continue
+        src = Path(given)
+        if not folder:
+            clash = same_file(out, src)
+        elif same_file(out, src):
+            clash = True
+        elif writes is None:
+            clash = _inside(src, out)
+        else:
+            clash = any(same_file(out / name, src) or (not (out / name).exists() and _inside(src, out / name))
+                        for name in writes)
+        if clash:
+            raise UsageError(f"{where}: is the input {os.fspath(given)}" if not folder or same_file(out, src)
+                             else f"{where}: would replace the input {os.fspath(given)}; give another folder")
+    target = out if folder else out.parent
+    if not target.is_dir():
+        nearest = next(a for a in (target, *target.parents) if a.exists() or a == Path(a.anchor))
+        if not nearest.is_dir():
+            raise UsageError(f"{where}: {nearest} is not a folder")
+        if not make_parents:
+            raise UsageError(f"{where}: folder {target} does not exist")
+        target = nearest
+    try:
+        fd, probe = tempfile.mkstemp(dir=target, prefix=f".{out.name or 'out'}.", suffix=TMP_SUFFIX)
+    except OSError as exc:
+        raise UsageError(f"{where}: cannot write there ({exc.strerror or type(exc).__name__})") from exc
+    os.close(fd)
+    os.unlink(probe)
+    return out

@@ -26,17 +26,16 @@ import functools
 import json
 import os
 import sys
-import tempfile
-import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
 from . import weights
+from .cli_types import positive_int
 from .data.images import check_pano_image, load_pano
 from .errors import CheckpointError, UsageError, ZindFormatError
-from .io import TMP_SUFFIX, atomic_write_text, file_sha256
+from .io import atomic_write_text, check_output_path, file_sha256, same_file
 from .plotting import DEFAULT_CAMERA_HEIGHT
 
 if TYPE_CHECKING:
@@ -132,8 +131,6 @@ def _check_inputs(images: Sequence[str | os.PathLike], method: str, device: str)
 
 
 def _load_model(path: Path, method: str, device: str):
-    # torch_geometric.nn warns about torch.jit.script on import: noise on a one-line stderr contract.
-    warnings.filterwarnings("ignore", message=r"`torch\.jit\.script` is deprecated", category=FutureWarning)
     import torch
 
     from .models.checkpoint import build_model, load_checkpoint
@@ -332,8 +329,6 @@ def add_predict_parser(sub: Any) -> argparse.ArgumentParser:
     ``error`` (:func:`check_predict_args`); missing or unreadable files through
     :func:`run_predict`'s one-line error.
     """
-    from .cli import positive_int
-
     p = sub.add_parser(
         "predict", help="poses of your own panoramas (2:1 equirectangular)",
         description="Poses of a group of your own panoramas: a table on stdout, optional JSON and "
@@ -385,37 +380,16 @@ def _camera_height(text: str) -> float:
     return h
 
 
-def _check_output(path: str | None, what: str) -> Path | None:
-    """``path`` as a :class:`Path` once it is known to be writable, before any work is done.
-
-    Writes (and removes) a temporary file beside it, named as :func:`~graph_covis_pyg.io.atomic_open`
-    names its own, since permissions alone do not tell (``/sys``, ``/proc``, read-only mounts,
-    the superuser).
+def _check_output(path: str | None, what: str, inputs: Sequence[str | os.PathLike | None] = ()) -> Path | None:
+    """``path`` as a :class:`Path` once it is known to be writable and not one of ``inputs``,
+    before any work is done (:func:`~graph_covis_pyg.io.check_output_path`; its folder must exist).
 
     Raises:
-        UsageError: ``--json PATH: <reason>`` (a folder, a missing folder, not writable).
+        UsageError: ``--json PATH: <reason>`` (an input, a folder, a missing folder, not writable).
     """
     if path is None:
         return None
-    out = Path(path)
-    where = f"{what} {path}"
-    if out.is_dir():
-        raise UsageError(f"{where}: is a folder; give a file name")
-    if path.endswith(("/", os.sep)):
-        raise UsageError(f"{where}: names a folder; give a file name")
-    parent = out.parent
-    if not parent.is_dir():
-        nearest = next(a for a in (parent, *parent.parents) if a.exists() or a == Path(a.anchor))
-        if not nearest.is_dir():
-            raise UsageError(f"{where}: {nearest} is not a folder")
-        raise UsageError(f"{where}: folder {parent} does not exist")
-    try:
-        fd, probe = tempfile.mkstemp(dir=parent, prefix=f".{out.name}.", suffix=TMP_SUFFIX)
-    except OSError as exc:
-        raise UsageError(f"{where}: cannot write there ({exc.strerror or type(exc).__name__})") from exc
-    os.close(fd)
-    os.unlink(probe)
-    return out
+    return check_output_path(path, inputs=inputs, what=what, make_parents=False)
 
 
 def _check_distinct(paths: Sequence[Path], names: Sequence[str]) -> None:
@@ -461,8 +435,12 @@ def run_predict(args: argparse.Namespace) -> int:
 
 def _run_predict(args: argparse.Namespace) -> int:
     camera_height = args.camera_height
-    json_path = _check_output(args.json, "--json")
-    plot_path = _check_output(args.plot, "--plot")
+    inputs = [*args.images, args.checkpoint]
+    json_path = _check_output(args.json, "--json", inputs)
+    plot_path = _check_output(args.plot, "--plot", inputs)
+    if json_path is not None and plot_path is not None and (
+            json_path.absolute() == plot_path.absolute() or same_file(json_path, plot_path)):
+        raise UsageError(f"--json {args.json} and --plot {args.plot}: the same file; give two names")
     if plot_path is not None:
         from .plotting import check_figure_path
 
@@ -473,10 +451,14 @@ def _run_predict(args: argparse.Namespace) -> int:
     pred, ckpt = predict_files(args.images, args.checkpoint, args.method, args.device, args.knn, args.origins,
                                camera_height)
     record = prediction_to_dict(pred, args.images, ckpt)
+    bad = [p["image"] for p in record["poses"] if not all(np.isfinite([p["x_m"], p["y_m"], p["yaw_deg"]]))]
+    if bad or not np.isfinite(record["covis"]).all():
+        raise UsageError(f"{ckpt or '--method ' + args.method}: the prediction is not finite (NaN or inf"
+                         f"{' poses of ' + ', '.join(bad) if bad else ' co-visibility'}); nothing written")
     print(format_prediction(record))
     if json_path is not None:
         try:
-            atomic_write_text(json_path, json.dumps(record, indent=2) + "\n")
+            atomic_write_text(json_path, json.dumps(record, indent=2, allow_nan=False) + "\n")
         except OSError as exc:  # checked above; the disk may still fill up or the folder go away
             raise UsageError(f"--json {args.json}: cannot write ({exc.strerror or type(exc).__name__})") from exc
         print(f"wrote {json_path}")

@@ -151,7 +151,7 @@ def test_dedicated_flags_are_train_shorthands():
     ("train.lr=abc", "train.lr: expected float, got 'abc'"),
     ("model.num_layers=2.5", "model.num_layers: expected int, got 2.5"),
     ("train.group_sizes=[3,\"x\"]", r"train.group_sizes[1]: expected int"),
-    ("train.lr=-1", "TrainConfig.lr: must be > 0"),
+    ("train.lr=-1", "train.lr: must be > 0"),
     ("model.feature.d_model=30", "d_model=30"),
     ("train.epochs", "expected SECTION.KEY=VALUE"),
 ])

@@ -36,7 +36,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from ..config import PRESETS, Config
+from ..config import AT_LEAST_0, AT_LEAST_1, DROPOUT, PRESETS, Config, Range
 
 __all__ = ["FeatureConfig", "LossConfig", "CoVisPoseConfig", "GraphCoVisConfig", "PRESETS"]
 
@@ -70,7 +70,12 @@ class FeatureConfig(Config):
     pretrained: bool = False  # ImageNet trunk weights (efficientnet_lite0 only, from its PyPI wheel)
     freeze_trunk: bool = False  # trunk not trained: no gradient, BatchNorm statistics frozen
 
+    ranges = {"image_height": Range(32), "num_columns": AT_LEAST_1, "compress_channels": AT_LEAST_1,
+              "d_model": Range(2), "nhead": AT_LEAST_1, "num_layers": AT_LEAST_0, "dim_feedforward": AT_LEAST_1,
+              "dropout": DROPOUT}
+
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.d_model % self.nhead or self.d_model % 2:
             raise ValueError(f"FeatureConfig: d_model={self.d_model} must be even and divisible by nhead={self.nhead}")
         backbones = ("resnet18", "resnet34", "resnet50", "efficientnet_lite0")
@@ -113,6 +118,9 @@ class LossConfig(Config):
     beta_rot: float = 1.0  # CoVisPose rotation
     beta_match: float = 0.0  # column matching (ours, not in the papers; 0 disables), see losses
 
+    ranges = {name: AT_LEAST_0 for name in ("beta_r", "beta_nt", "beta_ac", "beta_b", "beta_cv", "beta_t",
+                                            "beta_rot", "beta_match")}
+
     @classmethod
     def _preset(cls, name: str) -> "LossConfig":
         return cls() if name == "paper" else dataclasses.replace(CPU_LOSS)
@@ -136,7 +144,11 @@ class CoVisPoseConfig(Config):
     pose_input: str = "flatten"  # "flatten" the 2W tokens, or "mean"-pool them
     loss: LossConfig = field(default_factory=LossConfig)
 
+    ranges = {"num_layers": AT_LEAST_1, "nhead": AT_LEAST_1, "dim_feedforward": AT_LEAST_1, "dropout": DROPOUT,
+              "pose_hidden": AT_LEAST_1}
+
     def __post_init__(self) -> None:
+        super().__post_init__()
         _check_common(self)
 
     @property
@@ -165,10 +177,11 @@ class GraphCoVisConfig(Config):
     pose_input: str = "flatten"  # "flatten" the W tokens, or "mean"-pool them
     loss: LossConfig = field(default_factory=LossConfig)
 
+    ranges = {**CoVisPoseConfig.ranges, "max_nodes": Range(2)}
+
     def __post_init__(self) -> None:
+        super().__post_init__()
         _check_common(self)
-        if self.max_nodes < 2:
-            raise ValueError(f"GraphCoVisConfig: max_nodes={self.max_nodes} must be >= 2")
 
     @property
     def d_model(self) -> int:

@@ -29,7 +29,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-from ..config import Config, merge_nested, nest_dotted, to_toml
+from ..config import AT_LEAST_0, AT_LEAST_1, POSITIVE, UNIT, Config, Range, merge_nested, nest_dotted, to_toml
 from ..models.config import CoVisPoseConfig, GraphCoVisConfig, LossConfig
 
 __all__ = ["TrainConfig", "SECTIONS", "merge_nested"]
@@ -123,25 +123,25 @@ class TrainConfig(Config):
     feature_variants: int = 4
     model_overrides: dict[str, Any] = field(default_factory=dict)
 
+    ranges = {"epochs": AT_LEAST_1, "epoch_size": AT_LEAST_1, "batch_size": AT_LEAST_1, "lr": POSITIVE,
+              "weight_decay": AT_LEAST_0, "adam_eps": POSITIVE, "warmup_steps": AT_LEAST_0, "min_lr_ratio": UNIT,
+              "grad_clip": AT_LEAST_0, "group_sizes": Range(2), "val_group_sizes": Range(2), "min_pair_score": UNIT,
+              "val_groups_per_size": AT_LEAST_1, "num_workers": AT_LEAST_0, "seed": AT_LEAST_0,
+              "val_seed": AT_LEAST_0, "init_lr_scale": Range(0, 1, low_open=True), "grown_lr_scale": POSITIVE,
+              "feature_variants": AT_LEAST_1}
+
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.kind not in ("covispose", "graphcovis"):
             raise ValueError(f"TrainConfig.kind: expected 'covispose' or 'graphcovis', got {self.kind!r}")
-        for name in ("epochs", "epoch_size", "batch_size", "val_groups_per_size"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"TrainConfig.{name}: must be >= 1, got {getattr(self, name)}")
-        if self.lr <= 0:
-            raise ValueError(f"TrainConfig.lr: must be > 0, got {self.lr}")
+        if self.init_from and self.kind == "covispose":
+            raise ValueError("TrainConfig.init_from: Graph-CoVis only (a CoVisPose run starts from random "
+                             "weights; to continue one, resume it with --resume)")
         for name, sizes in self._size_fields():
             if not sizes or any(int(n) < 2 for n in sizes) or len(set(sizes)) != len(sizes):
                 raise ValueError(f"TrainConfig.{name}: expected distinct sizes >= 2, got {sizes}")
         if self.val_group_sizes is not None and self.kind == "covispose":
             raise ValueError("TrainConfig.val_group_sizes: Graph-CoVis only (CoVisPose validates on pairs)")
-        if not 0 < self.init_lr_scale <= 1:
-            raise ValueError(f"TrainConfig.init_lr_scale: must be in (0, 1], got {self.init_lr_scale}")
-        if self.grown_lr_scale <= 0:
-            raise ValueError(f"TrainConfig.grown_lr_scale: must be > 0, got {self.grown_lr_scale}")
-        if self.feature_variants < 1:
-            raise ValueError(f"TrainConfig.feature_variants: must be >= 1, got {self.feature_variants}")
         if self.feature_cache and not self.model_config().feature.freeze_trunk:
             raise ValueError(
                 f"TrainConfig.feature_cache: cached trunk features need a frozen trunk, but preset "
