@@ -28,6 +28,7 @@ from ._warnings import quiet_upstream_warnings
 from .cli_types import int_at_least, positive_int
 from .config import PRESETS
 from .errors import GraphCovisError, UsageError
+from .io import atomic_write_json, check_output_path, json_safe
 
 __all__ = ["UsageError", "build_parser", "int_at_least", "main", "positive_int", "parse_train_config",
            "train_config_from_args"]
@@ -125,6 +126,14 @@ _TRAIN_FLAGS = ("epochs", "epoch_size", "batch_size", "lr", "warmup_steps", "val
 
 
 def _check_train_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    if args.kind == "covispose":
+        # Graph-CoVis options a CoVisPose run would silently ignore (it trains on pairs, from scratch).
+        given = [flag for flag, dest in (("--init-from", "init_from"), ("--init-lr-scale", "init_lr_scale"),
+                                         ("--grown-lr-scale", "grown_lr_scale"), ("--group-sizes", "group_sizes"),
+                                         ("--val-group-sizes", "val_group_sizes")) if getattr(args, dest)]
+        if given:
+            parser.error(f"{given[0]} applies to train graphcovis only (CoVisPose trains on pairs from random "
+                         "weights; --resume continues a CoVisPose run)")
     if not args.print_config:
         missing = [f"--{name}" for name in ("data", "out") if getattr(args, name) is None]
         if missing:
@@ -235,6 +244,10 @@ def _require_data_root(data: str) -> None:
                          "make one with `python -m datasets.synthetic --out DIR --homes N`")
 
 
+#: What a training run writes in its folder (``--out``).
+_RUN_FILES = ("last.pt", "best.pt", "train_config.json", "metrics.csv", "run_info.jsonl", "tb")
+
+
 def _run_train(args) -> int:
     from .training import train
 
@@ -243,6 +256,13 @@ def _run_train(args) -> int:
         print(cfg.to_toml(), end="")
         return 0
     _require_data_root(args.data)
+    if cfg.init_from:  # before the data and the model are built
+        from .training.loop import check_init_from
+
+        check_init_from(cfg.init_from, cfg.model_config())
+    written = _RUN_FILES if not args.resume else tuple(n for n in _RUN_FILES if n != "train_config.json")
+    check_output_path(args.out, inputs=[args.data, cfg.init_from or None, *args.config], what="--out",
+                      folder=True, writes=written)
     best = train(cfg, args.data, args.out, resume=args.resume, progress=not args.no_progress,
                  max_steps_per_epoch=args.max_steps_per_epoch)
     print(best)
@@ -283,6 +303,14 @@ def _run_export(args) -> int:
     from .training.export import export_checkpoint
 
     data = None
+    out = Path(args.out)
+    if out.suffix.lower() == ".json":
+        raise UsageError(f"--out {args.out}: the metadata goes beside the file as .json; give the weights' "
+                         "name, e.g. covispose_cpu.pt")
+    for path in (out, out.with_suffix(".json")):  # both written, after minutes of evaluation
+        check_output_path(path, inputs=[args.checkpoint, Path(args.checkpoint).with_suffix(".json"), args.data],
+                          what="--out" if path == out else f"--out {args.out}: its metadata")
+    _require_data_root(args.data)
     if args.style is not None and not args.synthetic:
         raise UsageError("--style says the render style of the --synthetic data; give --synthetic too")
     if args.synthetic:
@@ -356,12 +384,15 @@ def _evaluate_parser(sub) -> None:
 def _run_evaluate(args) -> int:
     from .training import evaluate_checkpoint
 
+    if args.json is not None:  # before the work: a bad --json would otherwise fail after it
+        check_output_path(args.json, inputs=[args.checkpoint, args.data], what="--json")
+    _require_data_root(args.data)
     val, cfg = evaluate_checkpoint(args.checkpoint, args.data, val_groups_per_size=args.val_groups, seed=args.seed)
-    record = {"checkpoint": str(args.checkpoint), "data": str(args.data), "kind": cfg.kind,
-              "val_groups_per_size": cfg.val_groups_per_size, "seed": cfg.val_draw_seed, "val_metrics": val}
+    record = json_safe({"checkpoint": str(args.checkpoint), "data": str(args.data), "kind": cfg.kind,
+                        "val_groups_per_size": cfg.val_groups_per_size, "seed": cfg.val_draw_seed, "val_metrics": val})
     if args.json:
-        Path(args.json).write_text(json.dumps(record, indent=1))
-    print(json.dumps(record, indent=1))
+        atomic_write_json(args.json, record)
+    print(json.dumps(record, indent=1, allow_nan=False))
     return 0
 
 
@@ -384,6 +415,8 @@ def _check_soup_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
 def _run_soup(args) -> int:
     from .training.soup import make_soup
 
+    check_output_path(args.out, inputs=[*args.checkpoints, args.data], what="--out", folder=True,
+                      writes=("best.pt", "run_info.jsonl"))
     _require_data_root(args.data)
     try:
         make_soup(args.checkpoints, args.out, data_root=args.data)

@@ -36,7 +36,7 @@ from typing import IO, Any
 
 from .errors import UsageError
 
-__all__ = ["check_output_path", "same_file", "file_sha256", "TMP_SUFFIX", "atomic_open", "atomic_write_bytes", "atomic_write_text", "atomic_write_json",
+__all__ = ["check_output_path", "same_file", "json_safe", "file_sha256", "TMP_SUFFIX", "atomic_open", "atomic_write_bytes", "atomic_write_text", "atomic_write_json",
            "default_file_mode", "cleanup_partials", "fsync_dir", "sync_tree", "replace_dir"]
 
 TMP_SUFFIX = ".tmp"
@@ -202,6 +202,20 @@ def file_sha256(path: str | os.PathLike) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` (nested dicts, lists, tuples, numbers) with every NaN or infinite float replaced
+    by ``None``, so that it writes as standard JSON (``null``: not measured) with
+    ``allow_nan=False``. For records of measurements; a prediction that is not finite is refused
+    instead."""
+    if isinstance(value, float):
+        return value if value == value and value not in (float("inf"), float("-inf")) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
 
 
 def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:

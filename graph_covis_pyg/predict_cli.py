@@ -35,6 +35,7 @@ from . import weights
 from .cli_types import positive_int
 from .data.images import check_pano_image, load_pano
 from .errors import CheckpointError, UsageError, ZindFormatError
+from .models.config import FeatureConfig
 from .io import atomic_write_text, check_output_path, file_sha256, same_file
 from .plotting import DEFAULT_CAMERA_HEIGHT
 
@@ -52,6 +53,10 @@ MATCHING_METHODS = ("matches", "hybrid")
 SHIPPED_CHECKPOINTS = weights.SHIPPED_CHECKPOINTS
 CHECKPOINT_DIR_ENV = "GRAPH_COVIS_CHECKPOINT_DIR"
 DEVICES = ("cpu", "cuda")
+#: Fewest rows of an input panorama: the smallest input height of any model of this package
+#: (``FeatureConfig.image_height >= 32``); a smaller image would be upsampled for every model,
+#: and its poses would come from interpolated pixels.
+MIN_IMAGE_HEIGHT = int(FeatureConfig.ranges["image_height"].low)
 ORIGINS = ("select", "average")
 
 _TRAIN_HINT = {
@@ -123,7 +128,7 @@ def _check_inputs(images: Sequence[str | os.PathLike], method: str, device: str)
         raise UsageError(f"a group needs at least 2 panoramas, got {len(paths)}")
     for p in paths:
         try:
-            check_pano_image(p)  # header only: missing, unreadable or not 2:1
+            check_pano_image(p, min_height=MIN_IMAGE_HEIGHT)  # header only: missing, unreadable, not 2:1, ...
         except ZindFormatError as exc:
             raise UsageError(str(exc)) from exc
     _check_distinct(paths, [str(p) for p in images])

@@ -86,6 +86,10 @@ _JSON_TYPE_NAMES = {dict: "object", list: "array", str: "string", bool: "boolean
 # degenerate (collinear or repeated vertices).
 _MIN_REL_AREA = 1e-9
 
+# Largest world coordinate (metres) of a room: far beyond any building (Earth's circumference is
+# 4e7 m), well below where float64 distances lose their metre digits or overflow.
+_MAX_WORLD_M = 1e9
+
 # Tolerance, relative to the room's size, for two panos' layouts to be "the same polygon".
 _SAME_POLYGON_RTOL = 1e-6
 
@@ -220,33 +224,80 @@ class _PanoRecord:
     scale: float  # floor-plan units per camera height
     meters_per_unit: float
 
-    def to_world(self, local: np.ndarray) -> np.ndarray:
-        """Local points ``[..., 2]`` (camera-height units) to world metres ``[..., 2]``."""
+    def to_world(self, local: np.ndarray, field: _Json) -> np.ndarray:
+        """Local points ``[..., 2]`` (camera-height units, read from ``field``) to world metres
+        ``[..., 2]``.
+
+        Raises:
+            ZindFormatError: naming ``field``, when a world coordinate is not finite (a scale or
+                translation so large that the product overflows).
+        """
         flat = np.asarray(local, dtype=np.float64).reshape(-1, 2)
-        world = zind_local_to_global(flat, self.translation, self.rotation_deg, self.scale)
-        return (world * self.meters_per_unit).reshape(np.shape(local))
+        with np.errstate(over="ignore", invalid="ignore"):
+            world = zind_local_to_global(flat, self.translation, self.rotation_deg, self.scale)
+            world = world * self.meters_per_unit
+        _check_finite(world, field, self)
+        return world.reshape(np.shape(local))
+
+
+def _check_finite(values: np.ndarray, field: _Json, record: _PanoRecord) -> None:
+    """Refuse world values that overflowed, naming the field and the factors that scaled it."""
+    if not np.isfinite(values).all():
+        raise field.error(
+            f"not finite in world metres once scaled (floor_plan_transformation scale {record.scale:g}, "
+            f"translation {record.translation.tolist()}, scale_meters_per_coordinate {record.meters_per_unit:g}): "
+            "the tour's scales are off")
+
+
+def _image_path(field: _Json, tour_dir: Path) -> Path:
+    """The image file that ``image_path`` names, which must lie inside the tour folder.
+
+    Raises:
+        ZindFormatError: naming the field, for an empty or absolute path, or one that leaves the
+            tour folder (``..``, or a symbolic link that points outside it).
+    """
+    rel = field.string()
+    if not rel or "\0" in rel:
+        raise field.error(f"not a file path: {rel!r}")
+    if Path(rel).is_absolute() or Path(rel).drive:
+        raise field.error(f"{rel!r} is an absolute path; image paths are relative to the tour folder {tour_dir}")
+    path = tour_dir / rel
+    try:
+        inside = path.resolve().is_relative_to(tour_dir.resolve())
+    except (OSError, RuntimeError) as exc:  # a loop of links
+        raise field.error(f"{rel!r} cannot be resolved ({exc})") from None
+    if not inside:
+        raise field.error(f"{rel!r} leads outside the tour folder {tour_dir} (to {path.resolve()}); "
+                          "image paths must stay inside it")
+    return path
 
 
 def _read_pano(node: _Json, tour_dir: Path, meters_per_unit: float, is_inside: bool) -> _PanoRecord:
     image_field = node["image_path"]
+    image_path = _image_path(image_field, tour_dir)
     rel = image_field.string()
-    image_path = tour_dir / rel
     transform = node["floor_plan_transformation"]
     translation = transform["translation"].vector2()
     rotation_deg = transform["rotation"].number()
     scale = transform["scale"].number(positive=True)
     camera_height = node["camera_height"].number(positive=True)
+    with np.errstate(over="ignore", invalid="ignore"):
+        xy = translation * meters_per_unit
+        # Local units are camera heights scaled by `scale` into floor-plan units.
+        height_m = camera_height * scale * meters_per_unit
     pano = Pano(
         pano_id=Path(rel).stem,
         image_path=image_path,
-        xy=translation * meters_per_unit,
+        xy=xy,
         yaw=float(wrap_angle(np.radians(rotation_deg))),
-        # Local units are camera heights scaled by `scale` into floor-plan units.
-        camera_height=camera_height * scale * meters_per_unit,
+        camera_height=float(height_m),
         is_primary=node["is_primary"].boolean(),
         is_inside=is_inside,
     )
-    return _PanoRecord(pano, node, translation, rotation_deg, scale, meters_per_unit)
+    record = _PanoRecord(pano, node, translation, rotation_deg, scale, meters_per_unit)
+    _check_finite(xy, transform["translation"], record)
+    _check_finite(np.asarray(height_m), node["camera_height"], record)
+    return record
 
 
 def _read_segments(field: _Json | None, record: _PanoRecord) -> np.ndarray:
@@ -260,7 +311,7 @@ def _read_segments(field: _Json | None, record: _PanoRecord) -> np.ndarray:
             f"expected triplets (x1, y1), (x2, y2), (z_bottom, z_top), got {len(pts)} points"
         )
     ends = pts.reshape(-1, 3, 2)[:, :2]
-    return record.to_world(ends)
+    return record.to_world(ends, field)
 
 
 def _max_cyclic_deviation(a: np.ndarray, b: np.ndarray) -> float:
@@ -286,13 +337,18 @@ def _read_space(
     ref = next((r for r in records if r.pano.is_primary), records[0])
     layout = ref.node["layout_complete"]
     vertices = layout["vertices"]
-    walls = ref.to_world(vertices.polygon())
-    tol = _SAME_POLYGON_RTOL * max(float(np.ptp(walls, axis=0).max()), 1e-12)
+    walls = ref.to_world(vertices.polygon(), vertices)
+    with np.errstate(over="ignore", invalid="ignore"):
+        extent = float(np.ptp(walls, axis=0).max())
+    if not np.isfinite(extent) or np.abs(walls).max() > _MAX_WORLD_M:
+        raise vertices.error(f"the room spans {extent:.3g} m once scaled (at most {_MAX_WORLD_M:.0g} m): the "
+                             f"tour's scales are off (scale_meters_per_coordinate {ref.meters_per_unit:g})")
+    tol = _SAME_POLYGON_RTOL * max(extent, 1e-12)
     for rec in records:
         if rec is ref:
             continue
         other_field = rec.node["layout_complete"]["vertices"]
-        other = rec.to_world(other_field.polygon())
+        other = rec.to_world(other_field.polygon(), other_field)
         if other.shape != walls.shape:
             raise other_field.error(
                 f"layout_complete has {len(other)} vertices but {ref.node.path} has {len(walls)}"
@@ -305,7 +361,7 @@ def _read_space(
             )
 
     internal = layout.get("internal")
-    occluders = [ref.to_world(p.polygon()) for p in internal.elements()] if internal else []
+    occluders = [ref.to_world(p.polygon(), p) for p in internal.elements()] if internal else []
 
     for rec in records:
         try:

@@ -72,9 +72,10 @@ def load_checkpoint(
 
     Raises:
         FileNotFoundError: no such file.
-        CheckpointError: not loadable, another format version, another kind or config, or a key
-            missing or of the wrong type (``kind``, ``model_config``, ``model``, ``require``);
-            the message starts with ``path``.
+        CheckpointError: not loadable, another format version, another kind or config, a key
+            missing or of the wrong type (``kind``, ``model_config``, ``model``, ``require``), or
+            a weight holding NaN or infinite values (the first one is named); the message starts
+            with ``path``.
     """
     path = Path(path)
     if not path.is_file():
@@ -94,6 +95,8 @@ def load_checkpoint(
     if kind is not None and ckpt.get("kind") != kind:
         raise CheckpointError(f"{path}: a {ckpt.get('kind')!r} checkpoint, expected {kind!r}")
     _check_fields(path, ckpt, (("model_config", "model") if weights else ()) + tuple(require))
+    if weights:
+        _check_finite_weights(path, ckpt["model"])
     if model_config is not None and normalized_model_config(ckpt) != model_config:
         diff = _dict_diff(normalized_model_config(ckpt), model_config)
         raise CheckpointError(f"{path}: saved with another model config ({diff})")
@@ -105,6 +108,15 @@ _FIELD_TYPES: dict[str, type | tuple[type, ...]] = {
     "model_config": dict, "model": dict, "train_config": dict, "optimizer": dict, "scheduler": dict,
     "epoch": int, "step": int, "best": (int, float), "history": list, "rng": torch.Tensor, "lineage": list,
 }
+
+
+def _check_finite_weights(path: Path, state: dict[str, torch.Tensor]) -> None:
+    """Refuse weights holding NaN or infinite values, naming the first such tensor."""
+    bad = next((k for k, v in state.items()
+                if (v.is_floating_point() or v.is_complex()) and not bool(torch.isfinite(v).all())), None)
+    if bad is not None:
+        raise CheckpointError(f"{path}: the weight {bad!r} holds NaN or infinite values (a diverged run or a "
+                              "damaged file); its predictions would be NaN")
 
 
 def _check_fields(path: Path, ckpt: dict[str, Any], require: Sequence[str]) -> None:

@@ -39,7 +39,7 @@ RUN_INFO_FILE = "run_info.jsonl"
 def append_run_info(run: str | os.PathLike, record: dict[str, Any]) -> None:
     """Add one (re)start's record (command line, commit, time, ...) to ``run/run_info.jsonl``."""
     with open(Path(run) / RUN_INFO_FILE, "a") as f:
-        f.write(json.dumps(record) + "\n")
+        f.write(json.dumps(record, allow_nan=False) + "\n")
 
 
 def read_run_info(run: str | os.PathLike) -> list[dict[str, Any]]:

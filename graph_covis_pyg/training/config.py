@@ -60,7 +60,8 @@ class TrainConfig(Config):
         val_groups_per_size: fixed validation groups per size (pairs for CoVisPose).
         bf16: ``torch.autocast`` in bfloat16 where the device has fast bf16 kernels (AMX or AVX-512
             CPUs, bf16 GPUs; :func:`~graph_covis_pyg.training.bf16_autocast_supported`), float32
-            elsewhere (with a warning; each (re)start's ``run_info.jsonl`` line says which).
+            elsewhere (with a one-line note beside the progress bars; each (re)start's
+            ``run_info.jsonl`` line says which).
         channels_last: channels-last memory format for the ResNet trunk.
         num_workers: data-loading worker processes.
         seed: seeds the model initialisation, the training draws and (unless ``val_seed`` is set)

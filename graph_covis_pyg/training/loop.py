@@ -82,19 +82,11 @@ def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig, *, ckp
     carries ``model_cfg``. ``ckpt``: as in :func:`load_model`.
 
     Raises:
-        ValueError: a Graph-CoVis checkpoint whose model config differs from ``model_cfg`` outside
-            ``loss``, ``max_nodes`` and a larger ``num_layers`` (the message names the fields).
+        CheckpointError: as :func:`check_init_from`.
     """
+    ckpt = check_init_from(path, model_cfg, ckpt=ckpt)
     src = load_model(path, ckpt=ckpt)
     if isinstance(src, GraphCoVis):
-        differ = [k for k in _differing_keys(src.cfg.to_dict(), model_cfg.to_dict())
-                  if not k.startswith("loss.") and k != "max_nodes"
-                  and not (k == "num_layers" and model_cfg.num_layers > src.cfg.num_layers)]
-        if differ:
-            raise ValueError(
-                f"{path}: init_from: this Graph-CoVis checkpoint's model_config differs from the "
-                f"training config's in {', '.join(differ)}; train with the same preset and "
-                f"model_overrides (only loss.*, max_nodes and a larger num_layers may change)")
         model = GraphCoVis(model_cfg)
         state = src.state_dict()
         rows = state["node_embedding.weight"]  # [src max_nodes, d_model]
@@ -106,6 +98,30 @@ def init_graphcovis(path: str | os.PathLike, model_cfg: GraphCoVisConfig, *, ckp
         model.make_identity_layers(src.cfg.num_layers)
         return model.train()
     return GraphCoVis.from_covispose(src, model_cfg)  # load_model gives only the two kinds
+
+
+def check_init_from(path: str | os.PathLike, model_cfg: GraphCoVisConfig, *, ckpt: dict | None = None) -> dict:
+    """Check, before any training work, that the checkpoint ``path`` can start a Graph-CoVis run
+    of ``model_cfg`` (:func:`init_graphcovis`); returns it loaded (:func:`load_checkpoint`).
+
+    Raises:
+        FileNotFoundError: no such file.
+        CheckpointError: not a usable checkpoint, or a Graph-CoVis checkpoint whose model config
+            differs from ``model_cfg`` outside ``loss``, ``max_nodes`` and a larger ``num_layers``
+            (the message names the fields).
+    """
+    ckpt = ckpt if ckpt is not None else load_checkpoint(path)
+    if ckpt["kind"] == "graphcovis":
+        src = normalized_model_config(ckpt)
+        differ = [k for k in _differing_keys(src, model_cfg.to_dict())
+                  if not k.startswith("loss.") and k != "max_nodes"
+                  and not (k == "num_layers" and model_cfg.num_layers > src["num_layers"])]
+        if differ:
+            raise CheckpointError(
+                f"{path}: init_from: this Graph-CoVis checkpoint's model_config differs from the "
+                f"training config's in {', '.join(differ)}; train with the same preset and "
+                f"model_overrides (only loss.*, max_nodes and a larger num_layers may change)")
+    return ckpt
 
 
 def _differing_keys(a: dict, b: dict, prefix: str = "") -> list[str]:
@@ -489,15 +505,15 @@ def train(
     # cfg.bf16 asks for bf16 where it is fast; the config (and so resuming) does not depend on
     # the machine, and run_info.jsonl records what each (re)start used.
     use_bf16 = cfg.bf16 and bf16_autocast_supported(device)
-    if cfg.bf16 and not use_bf16 and main:
+    if cfg.bf16 and not use_bf16 and main and progress:
+        # A note beside the progress bars, not a warning: falling back is the documented behaviour.
         where = f"CPU capability {torch.backends.cpu.get_cpu_capability()}" if device.type == "cpu" else "no bf16 support"
-        warnings.warn(f"{device}: no fast bfloat16 kernels here ({where}), so this run trains in float32 "
-                      f"(bf16 autocast would run reference code, several times slower); run_info.jsonl records it",
-                      RuntimeWarning, stacklevel=2)
+        print(f"{device}: no fast bfloat16 kernels here ({where}): training in float32 (run_info.jsonl records it)",
+              file=sys.stderr)
     writer = None
     if main:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "train_config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+        (out / "train_config.json").write_text(json.dumps(cfg.to_dict(), indent=2, allow_nan=False) + "\n")
         # Every (re)start of the run: what ran, from which commit, when, on what.
         append_run_info(out, {"argv": sys.argv, "commit": _git_commit(), "start_epoch": start_epoch,
                               "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "world_size": world,

@@ -252,15 +252,22 @@ def test_release_freed_memory_hands_heap_holes_back():
     assert len(small) == 2000
 
 
-def test_bf16_falls_back_to_float32_where_it_has_no_fast_kernels(tiny_root, tiny_config, tmp_path, monkeypatch):
+def test_bf16_falls_back_to_float32_where_it_has_no_fast_kernels(tiny_root, tiny_config, tmp_path, monkeypatch,
+                                                                  capsys):
     """``bf16=True`` on a device without fast bf16 (an AVX2-only CPU): trains in float32, exactly as
-    ``bf16=False``, says so, and records it; where bf16 is fast it is used (other weights)."""
+    ``bf16=False``, says so in one line beside the progress bars (not a warning: it is the documented
+    behaviour), and records it; where bf16 is fast it is used (other weights)."""
     import json
+    import warnings
 
     fp32 = train(tiny_config("covispose", epochs=1), tiny_root, tmp_path / "fp32", progress=False)
     monkeypatch.setattr(loop_mod, "bf16_autocast_supported", lambda device: False)
-    with pytest.warns(RuntimeWarning, match="trains in float32"):
-        fell_back = train(tiny_config("covispose", epochs=1, bf16=True), tiny_root, tmp_path / "fb", progress=False)
+    capsys.readouterr()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        fell_back = train(tiny_config("covispose", epochs=1, bf16=True), tiny_root, tmp_path / "fb", progress=True)
+    notes = [line for line in capsys.readouterr().err.splitlines() if "training in float32" in line]
+    assert len(notes) == 1 and "bfloat16" in notes[0]
     info = [json.loads(line) for line in (tmp_path / "fb" / "run_info.jsonl").read_text().splitlines()]
     assert info[-1]["bf16"] is False
     assert load_checkpoint(fell_back)["train_config"]["bf16"] is True  # the config stays as asked
