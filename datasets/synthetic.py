@@ -81,12 +81,27 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit code (2 on bad arguments)."""
+    """Entry point; returns the exit code (2 on bad arguments, 130 after Ctrl-C with one line)."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        print("python -m datasets.synthetic: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: Sequence[str] | None) -> int:
     quiet_upstream_warnings()
     parser = _parser()
     args = parser.parse_args(argv)
     if args.partition_homes is not None and args.partition_homes > args.homes:
         parser.error(f"--partition-homes {args.partition_homes} must be <= --homes {args.homes}")
+    from graph_covis_pyg.errors import UsageError
+    from graph_covis_pyg.io import check_output_path
+
+    try:
+        check_output_path(args.out, what="--out", folder=True)  # writable, before any home is rendered
+    except UsageError as exc:
+        parser.error(str(exc))
     from graph_covis_pyg.synthetic import dataset_stats, format_stats, generate_dataset
 
     try:

@@ -129,8 +129,8 @@ def _check_train_args(args: argparse.Namespace, parser: argparse.ArgumentParser)
     if args.kind == "covispose":
         # Graph-CoVis options a CoVisPose run would silently ignore (it trains on pairs, from scratch).
         given = [flag for flag, dest in (("--init-from", "init_from"), ("--init-lr-scale", "init_lr_scale"),
-                                         ("--grown-lr-scale", "grown_lr_scale"), ("--group-sizes", "group_sizes"),
-                                         ("--val-group-sizes", "val_group_sizes")) if getattr(args, dest)]
+                                         ("--grown-lr-scale", "grown_lr_scale"), ("--group-sizes", "group_sizes"))
+                 if getattr(args, dest)]
         if given:
             parser.error(f"{given[0]} applies to train graphcovis only (CoVisPose trains on pairs from random "
                          "weights; --resume continues a CoVisPose run)")
@@ -386,7 +386,6 @@ def _run_evaluate(args) -> int:
 
     if args.json is not None:  # before the work: a bad --json would otherwise fail after it
         check_output_path(args.json, inputs=[args.checkpoint, args.data], what="--json")
-    _require_data_root(args.data)
     val, cfg = evaluate_checkpoint(args.checkpoint, args.data, val_groups_per_size=args.val_groups, seed=args.seed)
     record = json_safe({"checkpoint": str(args.checkpoint), "data": str(args.data), "kind": cfg.kind,
                         "val_groups_per_size": cfg.val_groups_per_size, "seed": cfg.val_draw_seed, "val_metrics": val})

@@ -35,7 +35,6 @@ from . import weights
 from .cli_types import positive_int
 from .data.images import check_pano_image, load_pano
 from .errors import CheckpointError, UsageError, ZindFormatError
-from .models.config import FeatureConfig
 from .io import atomic_write_text, check_output_path, file_sha256, same_file
 from .plotting import DEFAULT_CAMERA_HEIGHT
 
@@ -54,9 +53,10 @@ SHIPPED_CHECKPOINTS = weights.SHIPPED_CHECKPOINTS
 CHECKPOINT_DIR_ENV = "GRAPH_COVIS_CHECKPOINT_DIR"
 DEVICES = ("cpu", "cuda")
 #: Fewest rows of an input panorama: the smallest input height of any model of this package
-#: (``FeatureConfig.image_height >= 32``); a smaller image would be upsampled for every model,
-#: and its poses would come from interpolated pixels.
-MIN_IMAGE_HEIGHT = int(FeatureConfig.ranges["image_height"].low)
+#: (the range of :attr:`~graph_covis_pyg.models.config.FeatureConfig.image_height`, >= 32); a
+#: smaller image would be upsampled for every model, and its poses would come from interpolated
+#: pixels. (A number here: importing the model configs imports torch.)
+MIN_IMAGE_HEIGHT = 32
 ORIGINS = ("select", "average")
 
 _TRAIN_HINT = {
