@@ -241,12 +241,16 @@ class _PanoRecord:
 
 
 def _check_finite(values: np.ndarray, field: _Json, record: _PanoRecord) -> None:
-    """Refuse world values that overflowed, naming the field and the factors that scaled it."""
-    if not np.isfinite(values).all():
+    """Refuse world values (metres) that overflowed or lie beyond :data:`_MAX_WORLD_M`, naming the
+    field and the factors that scaled it."""
+    with np.errstate(invalid="ignore"):
+        far = float(np.abs(values).max()) if np.size(values) else 0.0
+    if not far <= _MAX_WORLD_M:
+        size = "not finite" if not np.isfinite(far) else f"{far:.3g} m"
         raise field.error(
-            f"not finite in world metres once scaled (floor_plan_transformation scale {record.scale:g}, "
-            f"translation {record.translation.tolist()}, scale_meters_per_coordinate {record.meters_per_unit:g}): "
-            "the tour's scales are off")
+            f"{size} in world metres once scaled (at most {_MAX_WORLD_M:.0e} m; floor_plan_transformation "
+            f"scale {record.scale:g}, translation {record.translation.tolist()}, scale_meters_per_coordinate "
+            f"{record.meters_per_unit:g}): the tour's scales are off")
 
 
 def _image_path(field: _Json, tour_dir: Path) -> Path:
@@ -338,12 +342,7 @@ def _read_space(
     layout = ref.node["layout_complete"]
     vertices = layout["vertices"]
     walls = ref.to_world(vertices.polygon(), vertices)
-    with np.errstate(over="ignore", invalid="ignore"):
-        extent = float(np.ptp(walls, axis=0).max())
-    if not np.isfinite(extent) or np.abs(walls).max() > _MAX_WORLD_M:
-        raise vertices.error(f"the room spans {extent:.3g} m once scaled (at most {_MAX_WORLD_M:.0g} m): the "
-                             f"tour's scales are off (scale_meters_per_coordinate {ref.meters_per_unit:g})")
-    tol = _SAME_POLYGON_RTOL * max(extent, 1e-12)
+    tol = _SAME_POLYGON_RTOL * max(float(np.ptp(walls, axis=0).max()), 1e-12)
     for rec in records:
         if rec is ref:
             continue

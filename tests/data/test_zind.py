@@ -504,3 +504,75 @@ def test_sample_copied_tour_with_null_scale_is_skipped(tmp_path: Path) -> None:
     # No images copied: the floor must be skipped before any pano is read.
     with pytest.warns(UserWarning, match="floor floor_01 has no metric scale"):
         assert read_zind_tour(tmp_path / "000").spaces == []
+
+
+# ---------------------------------------------------------------------------
+# Paths read from a tour stay inside it; scaled coordinates stay finite
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("case", ["dotdot", "absolute", "empty", "symlink", "symlinked_folder"])
+def test_image_paths_must_stay_inside_the_tour_folder(tmp_path: Path, case: str) -> None:
+    import os
+
+    tour = _make_tour(tmp_path / "data" / "007")
+    outside = tmp_path / "outside.jpg"
+    Image.new("RGB", (32, 16)).save(outside)  # a readable 2:1 image: only its place is wrong
+    data = _tour_json()
+    own = _pano(data)["image_path"]
+    if case == "dotdot":
+        _pano(data)["image_path"] = "../../outside.jpg"
+    elif case == "absolute":
+        _pano(data)["image_path"] = str(outside)
+    elif case == "empty":
+        _pano(data)["image_path"] = ""
+    elif case == "symlink":
+        (tour / own).unlink()
+        os.symlink(outside, tour / own)
+    else:
+        (tmp_path / "elsewhere").mkdir()
+        os.symlink(tmp_path / "elsewhere", tour / "linked")
+        os.link(outside, tmp_path / "elsewhere" / "x.jpg")
+        _pano(data)["image_path"] = "linked/x.jpg"
+    _write_json(tour, data)
+    with pytest.raises(ZindFormatError) as info:
+        read_zind_tour(tour)
+    msg = str(info.value)
+    assert msg.startswith(f"{tour / 'zind_data.json'}: merger/floor_01/complete_room_01/partial_room_01/pano_1/image_path:")
+    assert ("absolute path" if case == "absolute" else "not a file path" if case == "empty"
+            else "leads outside the tour folder") in msg
+
+
+def test_a_tour_folder_reached_through_a_symlink_still_reads(tmp_path: Path) -> None:
+    import os
+
+    real = _make_tour(tmp_path / "store" / "007")
+    (tmp_path / "data").mkdir()
+    os.symlink(real, tmp_path / "data" / "007")
+    tour = read_zind_tour(tmp_path / "data" / "007")
+    assert len(tour.spaces[0].panos) == 2
+
+
+@pytest.mark.parametrize("field,value,named", [
+    ("scale_meters_per_coordinate", 1e306, "pano_1/floor_plan_transformation/translation: not finite"),
+    ("translation", [1e307, 0.0], "floor_plan_transformation/translation"),
+    ("camera_height", 1e300, "camera_height"),
+])
+def test_huge_scales_say_which_field_overflows_without_numpy_warnings(tour_dir: Path, field, value, named) -> None:
+    import warnings
+
+    data = _tour_json()
+    if field == "scale_meters_per_coordinate":
+        data[field]["floor_01"] = value
+    elif field == "translation":
+        _pano(data)["floor_plan_transformation"]["translation"] = value
+    else:
+        _pano(data)["camera_height"] = value
+        _pano(data)["floor_plan_transformation"]["scale"] = 1e10
+        data["scale_meters_per_coordinate"]["floor_01"] = 1e10
+    _write_json(tour_dir, data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's overflow RuntimeWarning would raise here
+        with pytest.raises(ZindFormatError) as info:
+            read_zind_tour(tour_dir)
+    msg = str(info.value)
+    assert named in msg and "nan" not in msg.split(":", 1)[1].lower(), msg
+    assert "scale" in msg
