@@ -552,7 +552,7 @@ def test_a_tour_folder_reached_through_a_symlink_still_reads(tmp_path: Path) -> 
 
 
 @pytest.mark.parametrize("field,value,named", [
-    ("scale_meters_per_coordinate", 1e306, "pano_1/floor_plan_transformation/translation: not finite"),
+    ("scale_meters_per_coordinate", 1e306, "pano_1/floor_plan_transformation/translation: 1.5e+306 m in world"),
     ("translation", [1e307, 0.0], "floor_plan_transformation/translation"),
     ("camera_height", 1e300, "camera_height"),
 ])
