@@ -566,8 +566,7 @@ def test_huge_scales_say_which_field_overflows_without_numpy_warnings(tour_dir: 
         _pano(data)["floor_plan_transformation"]["translation"] = value
     else:
         _pano(data)["camera_height"] = value
-        _pano(data)["floor_plan_transformation"]["scale"] = 1e10
-        data["scale_meters_per_coordinate"]["floor_01"] = 1e10
+        _pano(data)["floor_plan_transformation"]["scale"] = 1e10  # height 1e310 m: overflows
     _write_json(tour_dir, data)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # numpy's overflow RuntimeWarning would raise here
