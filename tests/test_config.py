@@ -261,3 +261,61 @@ def test_print_config_prints_the_resolved_config_as_a_config_file(tmp_path, caps
 def test_the_model_config_of_the_preset_is_unchanged_without_overrides():
     assert parse_train_config(BASE).model_config() == GraphCoVisConfig.preset("cpu")
     assert parse_train_config(BASE + ["--preset", "paper"]).model_config() == GraphCoVisConfig.preset("paper")
+
+
+# --- ranges: every number field, in one place, named by its dotted key ------------------------
+
+@pytest.mark.parametrize("args,named", [
+    (("--lr", "nan"), "train.lr: must be a finite number, got nan"),
+    (("--lr", "inf"), "train.lr: must be a finite number, got inf"),
+    (("--set", "model.num_layers=-3"), "model.num_layers: must be >= 1, got -3"),
+    (("--set", "model.nhead=0"), "model.nhead: must be >= 1, got 0"),  # was a ZeroDivisionError
+    (("--set", "model.feature.nhead=0"), "model.feature.nhead: must be >= 1, got 0"),
+    (("--set", "model.feature.dropout=1.5"), "model.feature.dropout: must be >= 0 and < 1, got 1.5"),
+    (("--set", "model.feature.image_height=0"), "model.feature.image_height: must be >= 32, got 0"),
+    (("--set", "loss.beta_r=-1"), "loss.beta_r: must be >= 0, got -1.0"),
+    (("--set", "train.weight_decay=1e999"), "train.weight_decay: must be a finite number, got inf"),
+    (("--seed", "-1"), "train.seed: must be >= 0, got -1"),
+    (("--workers", "-2"), "train.num_workers: must be >= 0, got -2"),
+    (("--group-sizes", "3,1"), "train.group_sizes[1]: must be >= 2, got 1"),
+    (("--set", "train.min_lr_ratio=2"), "train.min_lr_ratio: must be >= 0 and <= 1, got 2.0"),
+])
+def test_out_of_range_values_exit_2_naming_the_dotted_key(capsys, args, named):
+    assert named in _train_error(capsys, *args)
+
+
+def _number_fields():
+    import dataclasses
+
+    from graph_covis_pyg.models.config import CoVisPoseConfig, FeatureConfig, LossConfig
+
+    for cls in (FeatureConfig, LossConfig, CoVisPoseConfig, GraphCoVisConfig, TrainConfig):
+        for f in dataclasses.fields(cls):
+            default = getattr(cls(), f.name)
+            if isinstance(default, (int, float)) and not isinstance(default, bool):
+                yield cls, f.name, default
+
+
+def test_every_number_field_has_a_range_and_every_float_must_be_finite():
+    for cls, name, default in _number_fields():
+        assert name in cls.ranges, f"{cls.__name__}.{name} has no range"
+        rng = cls.ranges[name]
+        assert rng.problem(default) is None, (cls.__name__, name)
+        if isinstance(default, float):
+            with pytest.raises(ValueError, match=f"^x.{name}: must be a finite number, got nan"):
+                cls.from_dict({name: float("nan")}, where="x")
+        if rng.low is not None:
+            below = rng.low if rng.low_open else rng.low - (1 if isinstance(default, int) else 1e-3)
+            with pytest.raises(ValueError, match=f"^x.{name}: must be"):
+                cls.from_dict({name: type(default)(below)}, where="x")
+            with pytest.raises(ValueError, match=f"^{cls.__name__}.{name}: must be"):
+                cls(**{name: type(default)(below)})  # direct construction is checked too
+
+
+def test_an_in_range_edge_value_is_accepted():
+    assert TrainConfig(min_lr_ratio=1.0, init_lr_scale=1.0, num_workers=0, seed=0).init_lr_scale == 1.0
+
+
+def test_covispose_takes_no_init_from():
+    with pytest.raises(ValueError, match="TrainConfig.init_from: Graph-CoVis only"):
+        TrainConfig(kind="covispose", init_from="x.pt")

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import stat
 import subprocess
@@ -357,3 +358,77 @@ def test_a_killed_benchmark_publish_leaves_one_runs_complete_results(tmp_path):
         assert [p.name for p in tmp_path.iterdir() if ".partial-" in p.name] == []  # a dead run's staging is gone
 
     kill_writer_at_random(tmp_path, setup, check, rounds=4, seed=4, max_delay_s=0.3)
+
+
+# ---------------------------------------------------------------------------
+# check_output_path: an output is never an input, and is checked before any work
+# ---------------------------------------------------------------------------
+def _inputs(tmp_path):
+    src = tmp_path / "in.jpg"
+    src.write_bytes(b"panorama")
+    os.symlink(src, tmp_path / "link.jpg")
+    os.link(src, tmp_path / "hard.jpg")
+    return src
+
+
+@pytest.mark.parametrize("name", ["in.jpg", "link.jpg", "hard.jpg", "./in.jpg", "sub/../in.jpg"])
+def test_an_output_that_is_an_input_is_refused(tmp_path, name):
+    from graph_covis_pyg.errors import UsageError
+    from graph_covis_pyg.io import check_output_path
+
+    src = _inputs(tmp_path)
+    (tmp_path / "sub").mkdir()
+    with pytest.raises(UsageError, match=f"--json {re.escape(str(tmp_path / name))}: is the input"):
+        check_output_path(tmp_path / name, inputs=[src], what="--json")
+    assert src.read_bytes() == b"panorama"
+    assert check_output_path(tmp_path / "new.json", inputs=[src, None], what="--json") == tmp_path / "new.json"
+
+
+def test_an_output_folder_refuses_inputs_among_the_files_it_writes(tmp_path):
+    from graph_covis_pyg.errors import UsageError
+    from graph_covis_pyg.io import check_output_path
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "best.pt").write_bytes(b"weights")
+    (run / "notes.txt").write_text("kept")
+    with pytest.raises(UsageError, match="would replace the input"):
+        check_output_path(run, inputs=[run / "best.pt"], folder=True, writes=("best.pt",))
+    check_output_path(run, inputs=[run / "notes.txt"], folder=True, writes=("best.pt",))  # not written: fine
+    with pytest.raises(UsageError, match="would replace the input"):  # the whole folder is replaced
+        check_output_path(run, inputs=[run / "notes.txt"], folder=True, writes=None)
+    with pytest.raises(UsageError, match="is the input"):
+        check_output_path(run, inputs=[run], folder=True)
+    with pytest.raises(UsageError, match="exists and is not a folder"):
+        check_output_path(run / "notes.txt", folder=True)
+
+
+def test_an_unwritable_or_missing_place_is_refused_before_any_work(tmp_path):
+    from graph_covis_pyg.errors import UsageError
+    from graph_covis_pyg.io import check_output_path
+
+    with pytest.raises(UsageError, match="--out /proc/x/o.pt: cannot write there"):
+        check_output_path("/proc/x/o.pt")
+    with pytest.raises(UsageError, match="cannot write there"):
+        check_output_path("/proc/x/run", folder=True)
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(UsageError, match="is not a folder"):
+        check_output_path(tmp_path / "f" / "o.json")
+    with pytest.raises(UsageError, match="does not exist"):
+        check_output_path(tmp_path / "a" / "b.json", make_parents=False)
+    assert check_output_path(tmp_path / "a" / "b" / "c.json") == tmp_path / "a" / "b" / "c.json"
+    assert not (tmp_path / "a").exists()  # checking creates nothing
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f"]  # and leaves no probe behind
+    with pytest.raises(UsageError, match="is a folder"):
+        check_output_path(tmp_path)
+
+
+def test_json_is_always_standard_json(tmp_path):
+    from graph_covis_pyg.io import json_safe
+
+    with pytest.raises(ValueError):
+        atomic_write_json(tmp_path / "v.json", {"x": float("nan")})
+    assert not list(tmp_path.iterdir())
+    record = json_safe({"a": float("nan"), "b": [1.0, float("inf"), (2, float("-inf"))], "c": "nan", "d": 3})
+    assert record == {"a": None, "b": [1.0, None, [2, None]], "c": "nan", "d": 3}
+    json.dumps(record, allow_nan=False)
