@@ -256,13 +256,13 @@ def _run_train(args) -> int:
         print(cfg.to_toml(), end="")
         return 0
     _require_data_root(args.data)
+    written = _RUN_FILES if not args.resume else tuple(n for n in _RUN_FILES if n != "train_config.json")
+    check_output_path(args.out, inputs=[args.data, cfg.init_from or None, *args.config], what="--out",
+                      folder=True, writes=written)
     if cfg.init_from:  # before the data and the model are built
         from .training.loop import check_init_from
 
         check_init_from(cfg.init_from, cfg.model_config())
-    written = _RUN_FILES if not args.resume else tuple(n for n in _RUN_FILES if n != "train_config.json")
-    check_output_path(args.out, inputs=[args.data, cfg.init_from or None, *args.config], what="--out",
-                      folder=True, writes=written)
     best = train(cfg, args.data, args.out, resume=args.resume, progress=not args.no_progress,
                  max_steps_per_epoch=args.max_steps_per_epoch)
     print(best)

@@ -189,3 +189,125 @@ def test_synthetic_cli_checks_combinations_before_work(tmp_path):
     (line,) = res.stderr.splitlines()
     assert line == "python -m datasets.synthetic: error: --partition-homes 3 must be <= --homes 2"
     assert not (tmp_path / "o").exists()
+
+
+# ---------------------------------------------------------------------------
+# Bad input: one line, exit 2, before any work
+# ---------------------------------------------------------------------------
+def test_every_bad_checkpoint_command_prints_exactly_one_stderr_line(tmp_path):
+    """A raw pickle (torch warns about its protocol before refusing it) and a NaN-weight file
+    through every command that reads a checkpoint: one line each, no warning."""
+    import pickle
+
+    from graph_covis_pyg.synthetic import generate_dataset
+    from graph_covis_pyg.testing import save_tiny_checkpoints
+
+    data = generate_dataset(tmp_path / "data", 3, 0, width=16, progress=False)
+    good = save_tiny_checkpoints(tmp_path)["graphcovis"]
+    raw = tmp_path / "raw.pt"
+    with open(raw, "wb") as f:
+        pickle.dump({"x": 1}, f, protocol=4)
+    from PIL import Image
+
+    for i in range(2):
+        Image.new("RGB", (64, 32), (i, 0, 0)).save(tmp_path / f"p{i}.jpg")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "last.pt").write_bytes(raw.read_bytes())
+    gc = ["-m", "graph_covis_pyg"]
+    commands = [
+        gc + ["evaluate", str(raw), "--data", str(data)],
+        gc + ["export", str(raw), "--out", str(tmp_path / "e.pt"), "--data", str(data)],
+        gc + ["predict", str(tmp_path / "p0.jpg"), str(tmp_path / "p1.jpg"), "--checkpoint", str(raw)],
+        gc + ["revalidate", str(raw), "--data", str(data)],
+        gc + ["soup", str(raw), str(good), "--out", str(tmp_path / "soup"), "--data", str(data)],
+        gc + ["train", "graphcovis", "--init-from", str(raw), "--data", str(data), "--out", str(tmp_path / "t")],
+        gc + ["train", "covispose", "--resume", "--data", str(data), "--out", str(tmp_path / "run")],
+    ]
+    for res in _run_all(commands):
+        lines = res.stderr.splitlines()
+        assert res.returncode == 2 and len(lines) == 1, (res.args, res.stderr)
+        assert "error:" in lines[0] and "Warning" not in res.stderr, res.stderr
+    assert not (tmp_path / "soup").exists() and not (tmp_path / "t").exists() and not (tmp_path / "e.pt").exists()
+
+
+def test_init_from_a_checkpoint_of_another_model_config_is_one_line_before_any_work(tmp_path, capsys, monkeypatch):
+    from graph_covis_pyg.synthetic import generate_dataset
+    from graph_covis_pyg.training import loop
+    from graph_covis_pyg.weights import shipped_checkpoint
+
+    data = generate_dataset(tmp_path / "data", 3, 0, width=16, progress=False)
+    monkeypatch.setattr(loop, "train", lambda *a, **k: pytest.fail("trained"))
+    argv = ["train", "graphcovis", "--init-from", str(shipped_checkpoint("graphcovis")), "--preset", "lite0",
+            "--data", str(data), "--out", str(tmp_path / "r")]
+    assert main(argv) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("graph-covis train: error: ") and "model_config differs" in line
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("flag,value", [("--init-from", "x.pt"), ("--init-lr-scale", "0.5"),
+                                        ("--grown-lr-scale", "2"), ("--group-sizes", "4,5")])
+def test_covispose_refuses_the_graph_covis_options_it_would_ignore(capsys, flag, value):
+    with pytest.raises(SystemExit) as info:
+        main(["train", "covispose", flag, value, "--data", "d", "--out", "o"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert f"error: {flag} applies to train graphcovis only" in err
+
+
+@pytest.mark.parametrize("command", ["evaluate", "export", "soup", "train"])
+@pytest.mark.parametrize("out", ["/proc/x/o", "INPUT"])
+def test_unwritable_or_input_outputs_fail_before_the_work(tmp_path, capsys, monkeypatch, command, out):
+    import graph_covis_pyg.training as training
+    from graph_covis_pyg.synthetic import generate_dataset
+    from graph_covis_pyg.testing import save_tiny_checkpoints
+    from graph_covis_pyg.training import export, loop, soup
+
+    for mod, name in ((training, "evaluate_checkpoint"), (training, "train"), (loop, "train"),
+                      (export, "export_checkpoint"), (soup, "make_soup")):
+        monkeypatch.setattr(mod, name, lambda *a, **k: pytest.fail("the work started"))
+    data = generate_dataset(tmp_path / "data", 3, 0, width=16, progress=False)
+    ckpts = save_tiny_checkpoints(tmp_path, suffix="")
+    ckpt = str(ckpts["graphcovis"])
+    if out == "INPUT":  # an output that is an input: the checkpoint itself, or its run folder
+        out = ckpt if command in ("evaluate", "export") else str(tmp_path)
+        if command == "train":
+            (tmp_path / "best.pt").write_bytes(b"")
+            os.replace(ckpt, tmp_path / "best.pt")
+            ckpt = str(tmp_path / "best.pt")
+        if command == "soup":
+            os.replace(ckpt, tmp_path / "best.pt")
+            ckpt = str(tmp_path / "best.pt")
+    before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*")}
+    argv = {"evaluate": ["evaluate", ckpt, "--data", str(data), "--json", out + ".json" if out.startswith("/proc")
+                         else out],
+            "export": ["export", ckpt, "--out", out if not out.startswith("/proc") else out + ".pt", "--data", str(data)],
+            "soup": ["soup", ckpt, str(ckpts["covispose"]), "--out", out, "--data", str(data)],
+            "train": ["train", "graphcovis", "--init-from", ckpt, "--data", str(data), "--out", out]}[command]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert ("cannot write there" in err) if out.startswith("/proc") else ("input" in err or "exists" in err), err
+    assert {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*")} == before
+
+
+def test_ctrl_c_is_one_line_and_exit_130(capsys, monkeypatch):
+    import graph_covis_pyg.predict_cli as predict_cli
+
+    def interrupted(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(predict_cli, "run_predict", interrupted)
+    assert main(["predict", "a.jpg", "b.jpg"]) == 130
+    assert capsys.readouterr().err == "graph-covis predict: interrupted\n"
+
+
+def test_synthetic_width_is_capped_up_front_with_a_reason_and_no_folder(tmp_path, capsys):
+    from datasets.synthetic import MAX_WIDTH, main as synthetic_main
+
+    with pytest.raises(SystemExit) as info:
+        synthetic_main(["--out", str(tmp_path / "o"), "--homes", "1", "--seed", "0", "--width", "100000"])
+    assert info.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert f"<= {MAX_WIDTH}, got '100000' (rendering needs about" in line
+    assert not (tmp_path / "o").exists()
