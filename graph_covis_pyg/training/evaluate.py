@@ -98,7 +98,8 @@ def evaluate(model: nn.Module, dataset: GroupDataset, *, batch_size: int = 8, pr
     }
     out["score"] = out["pos_err_mean_m"] + math.radians(out["rot_err_mean_deg"])
     for k in dense[0]:
-        out[k] = float(np.nanmean([d[k] for d in dense]))
+        measured = [d[k] for d in dense if d[k] == d[k]]  # NaN: not measurable in that batch
+        out[k] = float(np.mean(measured)) if measured else math.nan  # (np.nanmean warns when all are NaN)
     return out
 
 
