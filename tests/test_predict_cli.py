@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -450,3 +451,61 @@ def test_matches_takes_no_checkpoint(work, monkeypatch, capsys):
     code = main(["predict", "p0.jpg", "p1.jpg", "--method", "matches", "--checkpoint", "graphcovis.pt"])
     out = capsys.readouterr()
     _assert_one_line_error(code, out.out, out.err, "uses no model", ["matches"])
+
+
+# Outputs that are inputs: refused before any work (the checkpoint is garbage, so an error about
+# it would mean the paths were checked too late), and every input keeps its bytes.
+@pytest.mark.parametrize("args,expect", [
+    (["--json", "in0.jpg"], "--json in0.jpg: is the input in0.jpg"),
+    (["--plot", "in0.jpg"], "--plot in0.jpg: is the input in0.jpg"),
+    (["--json", "in_link.jpg"], "--json in_link.jpg: is the input in0.jpg"),
+    (["--json", "in_hard.jpg"], "--json in_hard.jpg: is the input in0.jpg"),
+    (["--json", "./in1.jpg"], "--json ./in1.jpg: is the input in1.jpg"),
+    (["--json", "garbage.pt"], "--json garbage.pt: is the input garbage.pt"),
+    (["--json", "o.png", "--plot", "o.png"], "--json o.png and --plot o.png: the same file"),
+], ids=["json", "plot", "symlink", "hard-link", "other-spelling", "checkpoint", "json-is-plot"])
+def test_an_output_that_is_an_input_is_refused_and_nothing_changes(work, tmp_path, monkeypatch, capsys, args, expect):
+    from graph_covis_pyg.cli import main
+
+    for i in range(2):
+        shutil.copy(work / f"p{i}.jpg", tmp_path / f"in{i}.jpg")
+    shutil.copy(work / "garbage.pt", tmp_path / "garbage.pt")
+    os.symlink("in0.jpg", tmp_path / "in_link.jpg")
+    os.link(tmp_path / "in0.jpg", tmp_path / "in_hard.jpg")
+    monkeypatch.chdir(tmp_path)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    assert main(["predict", "in0.jpg", "in1.jpg", "--checkpoint", "garbage.pt", *args]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line == f"graph-covis predict: error: {expect}" or line.startswith(f"graph-covis predict: error: {expect}")
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+def test_panoramas_below_any_models_input_are_refused(work, tmp_path, capsys):
+    from graph_covis_pyg.cli import main
+    from graph_covis_pyg.models.config import FeatureConfig
+    from graph_covis_pyg.predict_cli import MIN_IMAGE_HEIGHT
+
+    assert MIN_IMAGE_HEIGHT == FeatureConfig.ranges["image_height"].low
+    for name, size in (("a.png", (1, 1)), ("b.png", (2, 1)), ("c.png", (8, 4)), ("d.png", (62, 31))):
+        Image.new("RGB", size, (len(name), 0, 0)).save(tmp_path / name)
+    for a, b in (("a.png", "b.png"), ("c.png", "d.png")):
+        assert main(["predict", str(tmp_path / a), str(tmp_path / b), "--checkpoint", str(work / "graphcovis.pt")]) == 2
+        (line,) = capsys.readouterr().err.splitlines()
+        assert "too small" in line and a in line
+
+
+def test_non_finite_weights_are_refused_and_no_json_is_written(work, tmp_path, capsys):
+    import torch
+
+    from graph_covis_pyg.cli import main
+    from graph_covis_pyg.models.checkpoint import save_checkpoint
+
+    ckpt = torch.load(work / "graphcovis.pt", weights_only=True)
+    name = next(k for k, v in ckpt["model"].items() if v.is_floating_point())
+    ckpt["model"][name] = torch.full_like(ckpt["model"][name], float("nan"))
+    save_checkpoint(tmp_path / "nan.pt", {k: v for k, v in ckpt.items() if k != "format"})
+    out = tmp_path / "o.json"
+    assert main(["predict", str(work / "p0.jpg"), str(work / "p1.jpg"), "--checkpoint", str(tmp_path / "nan.pt"),
+                 "--json", str(out)]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert f"the weight {name!r} holds NaN" in line and not out.exists()
