@@ -121,6 +121,8 @@ def check_pano_image(path: str | Path, *, min_height: int = MIN_PANO_HEIGHT) -> 
         # Image.open reads the header only; pixel data is decoded on load().
         with _open(path) as img:
             return _check_header(path, img, min_height)
+    except ZindFormatError:  # a ValueError too: ours, already one line naming the file
+        raise
     except _PIL_ERRORS as exc:
         raise ZindFormatError(f"{path}: unreadable or corrupt image ({exc})") from exc
 
@@ -176,6 +178,8 @@ def load_pano(path: str | Path, height: int) -> np.ndarray:
                 if rgb.size != size:
                     rgb = rgb.resize(size, Image.Resampling.BILINEAR)
             arr = np.asarray(rgb, dtype=np.uint8)
+    except ZindFormatError:
+        raise
     except _PIL_ERRORS as exc:
         raise ZindFormatError(f"{path}: unreadable or corrupt image ({exc})") from exc
     return np.ascontiguousarray(arr.transpose(2, 0, 1))

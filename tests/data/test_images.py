@@ -135,8 +135,9 @@ def test_images_below_the_minimum_height_are_refused(tmp_path: Path, size: tuple
     assert size[1] < MIN_PANO_HEIGHT
     Image.new("RGB", (8, 4)).save(path)
     assert check_pano_image(path) == (8, 4)
-    with pytest.raises(ZindFormatError, match="8x4 px is too small; at least 64x32"):
+    with pytest.raises(ZindFormatError, match="8x4 px is too small; at least 64x32") as info:
         check_pano_image(path, min_height=32)
+    assert str(info.value) == f"{path}: panorama of 8x4 px is too small; at least 64x32 is needed"
 
 
 def test_sixteen_bit_grayscale_is_scaled_not_clipped_to_white(tmp_path: Path) -> None:
