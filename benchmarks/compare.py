@@ -79,7 +79,7 @@ def _level(text: str) -> float:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns the exit code (bad arguments or runs: ``SystemExit(2)``)."""
-    from graph_covis_pyg.cli import positive_int
+    from graph_covis_pyg.cli_types import positive_int
 
     ap = argparse.ArgumentParser(prog="python -m benchmarks.compare", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)

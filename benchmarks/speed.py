@@ -629,7 +629,7 @@ PROG = "python -m benchmarks.speed"
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit code (bad arguments: ``SystemExit(2)``)."""
     from graph_covis_pyg import __version__
-    from graph_covis_pyg.cli import positive_int
+    from graph_covis_pyg.cli_types import positive_int
 
     ap = argparse.ArgumentParser(prog=PROG, description="Speed and memory of Graph-CoVis inference, message "
                                                         "passing and training, on the machine it runs on.")

@@ -99,11 +99,11 @@ from benchmarks.zind_inputs import (
     trained_render,
 )
 from benchmarks.zind_eval import SCORE_COLUMNS, evaluate, results_markdown
-from graph_covis_pyg.cli import int_at_least, positive_int
+from graph_covis_pyg.cli_types import int_at_least, positive_int
 from graph_covis_pyg.io import atomic_write_text
 from graph_covis_pyg.publish import clean_stale_publish, new_staging, publish
 
-__all__ = ["run", "main", "parse_args", "check_out_folder", "git_info", "make_matcher", "describe_data",
+__all__ = ["run", "main", "parse_args", "check_out", "check_out_folder", "git_info", "make_matcher", "describe_data",
            "BenchmarkError", "KINDS", "RESULT_ENTRIES"]
 
 DEFAULT_OUT = HERE / "results"
@@ -129,6 +129,25 @@ def check_out_folder(out: Path) -> None:
             shown = ", ".join(other[:5]) + (" ..." if len(other) > 5 else "")
             raise BenchmarkError(f"--out {out} holds files a benchmark run did not write ({shown}); each run "
                                  f"replaces the folder as a whole: give an empty or a new folder")
+
+
+def check_out(args: argparse.Namespace) -> None:
+    """``--out`` before any work: not one of the inputs (data, checkpoint, retrain or ZInD folder),
+    none of them inside it (publishing replaces the folder as a whole), writable, and holding
+    nothing but a benchmark's results (:func:`check_out_folder`).
+
+    Raises:
+        BenchmarkError: one line naming ``--out`` and the reason.
+    """
+    from graph_covis_pyg.errors import UsageError
+    from graph_covis_pyg.io import check_output_path
+
+    inputs = [args.data_dir, args.checkpoint_dir, args.zind_root, args.retrain_dir if args.retrain else None]
+    try:
+        check_output_path(args.out, inputs=inputs, folder=True, writes=None)
+    except UsageError as exc:
+        raise BenchmarkError(str(exc)) from exc
+    check_out_folder(args.out)
 
 
 def git_info() -> dict[str, Any] | None:
@@ -341,7 +360,7 @@ def run(args: argparse.Namespace) -> int:
         args.checkpoint_dir = retrain_checkpoints(args)
     paths = checkpoint_paths(args.checkpoint_dir, args.preset)
     clean_stale_publish(args.out)
-    check_out_folder(args.out)
+    check_out(args)
     if args.matching == "on":
         from graph_covis_pyg import matching
 
@@ -432,6 +451,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Command-line entry point; returns the exit code (bad arguments: ``SystemExit(2)``)."""
     args = parse_args(argv)
     try:
+        check_out(args)  # before anything is read or rendered
         return run(args)
     except BenchmarkError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)

@@ -25,37 +25,16 @@ from pathlib import Path
 
 from . import __version__
 from ._warnings import quiet_upstream_warnings
+from .cli_types import int_at_least, positive_int
 from .config import PRESETS
 from .errors import GraphCovisError, UsageError
+from .io import atomic_write_json, check_output_path, json_safe
 
 __all__ = ["UsageError", "build_parser", "int_at_least", "main", "positive_int", "parse_train_config",
            "train_config_from_args"]
 
 #: One-line description of the command, in ``graph-covis --help``.
 DESCRIPTION = "Train Graph-CoVis and CoVisPose models and predict the poses of your own 360° panoramas."
-
-
-def int_at_least(minimum: int, *, even: bool = False):
-    """An argparse ``type=`` for whole numbers >= ``minimum`` (and even, with ``even``): a
-    ``str -> int`` function raising :class:`argparse.ArgumentTypeError` (so that argparse names
-    the option in its error) on anything else."""
-    want = f"an even whole number >= {minimum}" if even else f"a whole number >= {minimum}"
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = None
-        if value is None or value < minimum or (even and value % 2):
-            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}")
-        return value
-
-    parse.__name__ = want.replace(" ", "_")  # argparse's fallback message names the type
-    return parse
-
-
-#: argparse ``type=`` of options that take a whole number >= 1.
-positive_int = int_at_least(1)
 
 
 def _train_parser(sub) -> None:
@@ -147,6 +126,14 @@ _TRAIN_FLAGS = ("epochs", "epoch_size", "batch_size", "lr", "warmup_steps", "val
 
 
 def _check_train_args(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+    if args.kind == "covispose":
+        # Graph-CoVis options a CoVisPose run would silently ignore (it trains on pairs, from scratch).
+        given = [flag for flag, dest in (("--init-from", "init_from"), ("--init-lr-scale", "init_lr_scale"),
+                                         ("--grown-lr-scale", "grown_lr_scale"), ("--group-sizes", "group_sizes"))
+                 if getattr(args, dest)]
+        if given:
+            parser.error(f"{given[0]} applies to train graphcovis only (CoVisPose trains on pairs from random "
+                         "weights; --resume continues a CoVisPose run)")
     if not args.print_config:
         missing = [f"--{name}" for name in ("data", "out") if getattr(args, name) is None]
         if missing:
@@ -257,6 +244,10 @@ def _require_data_root(data: str) -> None:
                          "make one with `python -m datasets.synthetic --out DIR --homes N`")
 
 
+#: What a training run writes in its folder (``--out``).
+_RUN_FILES = ("last.pt", "best.pt", "train_config.json", "metrics.csv", "run_info.jsonl", "tb")
+
+
 def _run_train(args) -> int:
     from .training import train
 
@@ -265,6 +256,13 @@ def _run_train(args) -> int:
         print(cfg.to_toml(), end="")
         return 0
     _require_data_root(args.data)
+    written = _RUN_FILES if not args.resume else tuple(n for n in _RUN_FILES if n != "train_config.json")
+    check_output_path(args.out, inputs=[args.data, cfg.init_from or None, *args.config], what="--out",
+                      folder=True, writes=written)
+    if cfg.init_from:  # before the data and the model are built
+        from .training.loop import check_init_from
+
+        check_init_from(cfg.init_from, cfg.model_config())
     best = train(cfg, args.data, args.out, resume=args.resume, progress=not args.no_progress,
                  max_steps_per_epoch=args.max_steps_per_epoch)
     print(best)
@@ -305,6 +303,14 @@ def _run_export(args) -> int:
     from .training.export import export_checkpoint
 
     data = None
+    out = Path(args.out)
+    if out.suffix.lower() == ".json":
+        raise UsageError(f"--out {args.out}: the metadata goes beside the file as .json; give the weights' "
+                         "name, e.g. covispose_cpu.pt")
+    for path in (out, out.with_suffix(".json")):  # both written, after minutes of evaluation
+        check_output_path(path, inputs=[args.checkpoint, Path(args.checkpoint).with_suffix(".json"), args.data],
+                          what="--out" if path == out else f"--out {args.out}: its metadata")
+    _require_data_root(args.data)
     if args.style is not None and not args.synthetic:
         raise UsageError("--style says the render style of the --synthetic data; give --synthetic too")
     if args.synthetic:
@@ -378,12 +384,14 @@ def _evaluate_parser(sub) -> None:
 def _run_evaluate(args) -> int:
     from .training import evaluate_checkpoint
 
+    if args.json is not None:  # before the work: a bad --json would otherwise fail after it
+        check_output_path(args.json, inputs=[args.checkpoint, args.data], what="--json")
     val, cfg = evaluate_checkpoint(args.checkpoint, args.data, val_groups_per_size=args.val_groups, seed=args.seed)
-    record = {"checkpoint": str(args.checkpoint), "data": str(args.data), "kind": cfg.kind,
-              "val_groups_per_size": cfg.val_groups_per_size, "seed": cfg.val_draw_seed, "val_metrics": val}
+    record = json_safe({"checkpoint": str(args.checkpoint), "data": str(args.data), "kind": cfg.kind,
+                        "val_groups_per_size": cfg.val_groups_per_size, "seed": cfg.val_draw_seed, "val_metrics": val})
     if args.json:
-        Path(args.json).write_text(json.dumps(record, indent=1))
-    print(json.dumps(record, indent=1))
+        atomic_write_json(args.json, record)
+    print(json.dumps(record, indent=1, allow_nan=False))
     return 0
 
 
@@ -406,6 +414,8 @@ def _check_soup_args(args: argparse.Namespace, parser: argparse.ArgumentParser) 
 def _run_soup(args) -> int:
     from .training.soup import make_soup
 
+    check_output_path(args.out, inputs=[*args.checkpoints, args.data], what="--out", folder=True,
+                      writes=("best.pt", "run_info.jsonl"))
     _require_data_root(args.data)
     try:
         make_soup(args.checkpoints, args.out, data_root=args.data)
@@ -461,19 +471,28 @@ def main(argv: list[str] | None = None) -> int:
     other of the package's own errors (:class:`~graph_covis_pyg.errors.GraphCovisError`: a
     corrupt or wrong-kind checkpoint, a ZInD file off the format) or a missing or existing file
     while running prints one ``graph-covis COMMAND: error: ...`` line on stderr and returns 2.
+    Ctrl-C (``KeyboardInterrupt``) prints one ``graph-covis COMMAND: interrupted`` line and
+    returns 130 (the shell's code for SIGINT); files are written atomically, so none is left half
+    written.
     """
-    quiet_upstream_warnings()  # before anything imports torch_geometric
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    check = getattr(args, "check_args", None)
-    if check is not None:
-        check(args)
+    command = "graph-covis"
     try:
-        return args.func(args)
-    except (GraphCovisError, FileNotFoundError, FileExistsError) as exc:
-        # Library messages (torch's unpickling errors) can span lines; the contract is one line.
-        print(f"graph-covis {args.command}: error: " + " ".join(str(exc).split()), file=sys.stderr)
-        return 2
+        quiet_upstream_warnings()  # before anything imports torch_geometric
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        command = f"graph-covis {args.command}"
+        check = getattr(args, "check_args", None)
+        if check is not None:
+            check(args)
+        try:
+            return args.func(args)
+        except (GraphCovisError, FileNotFoundError, FileExistsError) as exc:
+            # Library messages (torch's unpickling errors) can span lines; the contract is one line.
+            print(f"{command}: error: " + " ".join(str(exc).split()), file=sys.stderr)
+            return 2
+    except KeyboardInterrupt:
+        print(f"{command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

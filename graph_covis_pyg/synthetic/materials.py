@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .columns import DOOR, OCCLUDER_ARC_OFFSET, WINDOW, opening_arrays
+from .columns import DOOR, OCCLUDER_ARC_OFFSET, opening_arrays
 from .layouts import SpaceLayout, points_in_polygon
 from .texture import frac, hash01, hsv, stable_sin
 

@@ -32,7 +32,6 @@ import numpy as np
 from .columns import (
     DOOR,
     OCCLUDER_ARC_OFFSET,
-    WINDOW,
     cast_columns,
     column_openings,
     opening_arrays,

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from graph_covis_pyg.geometry.frames import se2_relative, wrap_angle
+from graph_covis_pyg.geometry.frames import se2_relative
 from graph_covis_pyg.geometry.known_rotation import positions_from_relative, resolve_positions
 
 
