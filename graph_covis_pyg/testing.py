@@ -25,12 +25,21 @@ def zind_sample_root(skip: bool = False) -> Path:
     """
     env = os.environ.get(ZIND_SAMPLE_ENV)
     root = Path(env).expanduser() if env else Path(__file__).resolve().parents[1].parent / "shared" / "zind_sample"
-    if skip and not (root / "000").is_dir():
+    if skip and zind_sample_missing():
         import pytest
 
-        pytest.skip(f"needs the public ZInD sample tour at {root} (set {ZIND_SAMPLE_ENV} to its folder, "
-                    "the one holding zind_partition.json and 000/)")
+        pytest.skip(zind_sample_missing())
     return root
+
+
+def zind_sample_missing() -> str:
+    """``""`` when the ZInD sample tour is there (:func:`zind_sample_root`), else the skip message
+    saying what a test needs (for ``pytest.mark.skipif(bool(...), reason=...)``)."""
+    root = zind_sample_root()
+    if (root / "000" / "zind_data.json").is_file():
+        return ""
+    return (f"needs the public ZInD sample tour at {root} (set {ZIND_SAMPLE_ENV} to its folder, "
+            "the one holding zind_partition.json and 000/)")
 
 @dataclass
 class StubRoom:

@@ -12,9 +12,9 @@ import torch
 
 from benchmarks.dense_cues import CUES, _retrieval, main
 from graph_covis_pyg.geometry.frames import column_to_azimuth
-from graph_covis_pyg.testing import save_tiny_checkpoints
+from graph_covis_pyg.testing import save_tiny_checkpoints, zind_sample_missing, zind_sample_root
 
-SAMPLE = Path(__file__).resolve().parents[2] / "../shared/zind_sample"
+SAMPLE = zind_sample_root()
 
 
 def _tokens(w: int, d: int = 8, seed: int = 0) -> torch.Tensor:
@@ -37,7 +37,7 @@ def test_retrieval_finds_shifted_columns_and_ignores_hidden_ones() -> None:
     assert _retrieval(a, b, covis, corr) == (w // 2, w // 2)
 
 
-@pytest.mark.skipif(not SAMPLE.is_dir(), reason="needs ../shared/zind_sample (the real ZInD sample tour)")
+@pytest.mark.skipif(bool(zind_sample_missing()), reason=zind_sample_missing() or "-")
 def test_cli_measures_every_cue_on_real_pairs(tmp_path: Path) -> None:
     ckpt = save_tiny_checkpoints(tmp_path / "ck")
     out = tmp_path / "cues"

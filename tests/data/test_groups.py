@@ -1,7 +1,6 @@
 """Group graphs: shapes, labels equal to geometry, roll augmentation, datasets and batching."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,8 +16,9 @@ from graph_covis_pyg.data.groups import (
 )
 from graph_covis_pyg.geometry import frames
 from graph_covis_pyg.geometry.labels import pair_labels
+from graph_covis_pyg.testing import zind_sample_root
 
-SAMPLE = Path(__file__).resolve().parents[2] / ".." / "shared" / "zind_sample" / "000"
+SAMPLE = zind_sample_root() / "000"
 W = 32
 
 
@@ -29,8 +29,7 @@ def fake_images(n: int, h: int = 16) -> list[np.ndarray]:
 
 @pytest.fixture(scope="module")
 def room():
-    if not SAMPLE.is_dir():
-        pytest.skip(f"real ZInD sample not found at {SAMPLE} (../shared/zind_sample)")
+    zind_sample_root(skip=True)
     tour = read_zind_tour(SAMPLE)
     return next(s for s in tour.spaces if s.space_id == "floor_01/complete_room_06")
 

@@ -8,8 +8,9 @@ import pytest
 from PIL import Image
 
 from graph_covis_pyg.data import ZindFormatError, check_pano_image, load_pano
+from graph_covis_pyg.testing import zind_sample_root
 
-SAMPLE = Path(__file__).resolve().parents[2] / "../shared/zind_sample"
+SAMPLE = zind_sample_root()
 
 
 def _two_colour_image(width: int, height: int) -> Image.Image:
@@ -102,7 +103,7 @@ def test_bad_height_raises(tmp_path: Path, height: object) -> None:
 def test_sample_pano_loads_downscaled() -> None:
     path = SAMPLE / "000" / "panos" / "floor_01_partial_room_06_pano_12.jpg"
     if not path.is_file():
-        pytest.skip(f"ZInD sample tour not found at {SAMPLE.resolve()} (needs ../shared/zind_sample)")
+        zind_sample_root(skip=True)
     assert check_pano_image(path) == (2048, 1024)
     img = load_pano(path, 64)
     assert img.shape == (3, 64, 128) and img.dtype == np.uint8

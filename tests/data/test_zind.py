@@ -1,7 +1,7 @@
 """Tests of graph_covis_pyg.data.zind: reading ZInD tours and splits.
 
 Synthetic tours (built in tmp_path) pin down units, frames and every error path; the public
-sample tour (``../shared/zind_sample``, skipped when absent) checks the conventions on real data.
+sample tour (``$GRAPH_COVIS_ZIND_SAMPLE``, default ``../shared/zind_sample``, skipped when absent) checks the conventions on real data.
 """
 from __future__ import annotations
 
@@ -21,8 +21,9 @@ from PIL import Image
 
 from graph_covis_pyg.data import ZindFormatError, load_pano, read_zind_split, read_zind_tour
 from graph_covis_pyg.geometry import frames
+from graph_covis_pyg.testing import zind_sample_root
 
-SAMPLE = Path(__file__).resolve().parents[2] / "../shared/zind_sample"
+SAMPLE = zind_sample_root()
 SAMPLE_TOUR = SAMPLE / "000"
 ROOM_06 = "floor_01/complete_room_06"
 
@@ -371,7 +372,7 @@ def test_bad_tour_id_in_partition(tmp_path: Path) -> None:
 # ----------------------------------------------------------------------------
 def _require_sample() -> None:
     if not (SAMPLE_TOUR / "zind_data.json").is_file():
-        pytest.skip(f"ZInD sample tour not found at {SAMPLE_TOUR.resolve()} (needs ../shared/zind_sample)")
+        zind_sample_root(skip=True)
 
 
 @pytest.fixture(scope="module")

@@ -16,12 +16,13 @@ from graph_covis_pyg.geometry.labels import (
     pair_score_matrix,
 )
 from graph_covis_pyg.geometry.raycast import cast_rays, polygon_segments
+from graph_covis_pyg.testing import zind_sample_missing, zind_sample_root
 
-SAMPLE = Path(__file__).resolve().parents[2] / "../shared/zind_sample/000"
+SAMPLE = zind_sample_root() / "000"
 SPACE_ID = "floor_01/complete_room_06"
 
 pytestmark = pytest.mark.skipif(
-    not (SAMPLE / "zind_data.json").is_file(), reason=f"ZInD sample tour not found at {SAMPLE.resolve()}"
+    bool(zind_sample_missing()), reason=zind_sample_missing() or "-"
 )
 
 
