@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.records import METHOD_LABELS, METRICS, check_same_groups, group_key, size_name
+from benchmarks.records import METHOD_LABELS, METRIC_NAMES, METRICS, SNAPPED_METHODS, check_same_groups, group_key, size_name
 
 __all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_LEVEL", "MIN_BOOTSTRAP_HOMES", "Difference", "bootstrap_differences",
-           "compare_runs", "format_differences"]
+           "compare_runs", "format_differences", "snap_differences"]
 
 
 # ----------------------------------------------------------------------------
@@ -100,9 +100,10 @@ def _paired_bootstrap(
         homes = sorted({_home(r["space_id"]) for r in first})
         index = {h: i for i, h in enumerate(homes)}
         counts = rng.multinomial(len(homes), np.full(len(homes), 1.0 / len(homes)), size=resamples)  # [R, H]
-        unit = np.concatenate([np.full(r["size"], index[_home(r["space_id"])]) for r in first])  # [P]
         for label, a_recs, b_recs in of_size:
-            for metric in METRICS:
+            for metric in [m for m in METRICS if all(m in r for r in (*a_recs, *b_recs))]:
+                # the home of each value: per panorama (ARE, ATE) or per pair (RRE)
+                unit = np.concatenate([np.full(len(r[metric]), index[_home(r["space_id"])]) for r in a_recs])  # [P]
                 a = np.concatenate([np.asarray(r[metric], dtype=np.float64) for r in a_recs])  # [P]
                 b = np.concatenate([np.asarray(r[metric], dtype=np.float64) for r in b_recs])
                 for stat in ("mean", "median"):
@@ -130,7 +131,8 @@ def bootstrap_differences(
     level: float = BOOTSTRAP_LEVEL,
     seed: int = 0,
 ) -> list[Difference]:
-    """``reference`` minus every other method, per group size, metric and statistic, with a
+    """``reference`` minus every other method (those without the Manhattan snap: :func:`snap_differences`
+    compares each snapped method with itself), per group size, metric and statistic, with a
     bootstrap interval over homes.
 
     Each resample draws the homes of a size with replacement and pools the per-panorama errors
@@ -151,8 +153,26 @@ def bootstrap_differences(
         return []
     by = _by_size_and_method(records)
     pairs = [(n, base, by[(n, reference)], by[(n, base)])
-             for n in sorted({r["size"] for r in records}) for base in methods if base != reference]
+             for n in sorted({r["size"] for r in records}) for base in methods
+             if base != reference and base not in SNAPPED_METHODS]
     return _paired_bootstrap(pairs, resamples, level, seed)
+
+
+def snap_differences(
+    records: Sequence[Mapping[str, Any]],
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    level: float = BOOTSTRAP_LEVEL,
+    seed: int = 0,
+) -> list[Difference]:
+    """Each Manhattan-snapped method minus the same method without the snap (``baseline`` names
+    the snapped method), per group size, metric and statistic, with a bootstrap interval over
+    homes as in :func:`bootstrap_differences` (negative: the snap lowers the error)."""
+    methods = check_same_groups(records)
+    by = _by_size_and_method(records)
+    pairs = [(n, m, by[(n, m)], by[(n, m.removesuffix("+manhattan"))])
+             for n in sorted({r["size"] for r in records}) for m in methods
+             if m in SNAPPED_METHODS and m.removesuffix("+manhattan") in methods]
+    return _paired_bootstrap(pairs, resamples, level, seed) if pairs else []
 
 
 def compare_runs(
@@ -198,20 +218,26 @@ def format_differences(
     reference: str = "graphcovis",
     markdown: bool = False,
     runs: tuple[str, str] | None = None,
+    snap: bool = False,
 ) -> str:
     """The differences as a table: one line per size and baseline, ``value [low, high]`` per
     measure; a ``✓`` (markdown) or ``<`` marks an interval entirely below 0, ``✗`` / ``>``
     entirely above.
 
     ``runs=(before, after)`` formats :func:`compare_runs` rows instead: one line per size and
-    method, titled ``after minus before`` with the two runs' names.
+    method, titled ``after minus before`` with the two runs' names; ``snap=True`` formats
+    :func:`snap_differences` rows (each snapped method minus itself without the snap).
     """
     if not rows:
         return ""
-    cols = [(m, s) for m in METRICS for s in ("mean", "median")]
+    present = {d.metric for d in rows}
+    cols = [(m, s) for m in METRICS if m in present for s in ("mean", "median")]
     level = rows[0].level
     interval = f"{100 * level:.0f}% bootstrap interval over homes"
-    if runs is None:
+    if snap:
+        title = f"Each method with the Manhattan snap minus without ({interval}; negative: the snap lower)"
+        column, lower, higher = "Method", "snap lower", "no snap lower"
+    elif runs is None:
         ref = METHOD_LABELS[reference]
         title = f"{ref} minus each baseline ({interval}; negative: {ref} lower)"
         column, lower, higher = "Baseline", "reference lower", "baseline lower"
@@ -219,7 +245,7 @@ def format_differences(
         title = f"{runs[1]} minus {runs[0]}, each method ({interval}; negative: {runs[1]} lower)"
         column, lower, higher = "Method", f"{runs[1]} lower", f"{runs[0]} lower"
     head = ["Group size", "Homes", "Groups", column,
-            *[f"{'ARE' if m == 'are_deg' else 'ATE'} {s} ({'°' if m == 'are_deg' else 'm'})" for m, s in cols]]
+            *[f"{METRIC_NAMES[m][0]} {s} ({METRIC_NAMES[m][1]})" for m, s in cols]]
     cell: dict[tuple, Difference] = {(d.size, d.baseline, d.metric, d.stat): d for d in rows}
     body = []
     for n, base in dict.fromkeys((d.size, d.baseline) for d in rows):
@@ -227,7 +253,7 @@ def format_differences(
         nums = []
         for m, s in cols:
             d = cell[(n, base, m, s)]
-            digits = 2 if m == "are_deg" else 3
+            digits = 3 if m == "ate_m" else 2
             if d.low is None or d.high is None:
                 nums.append(f"{d.value:+.{digits}f} [n/a]")
                 continue

@@ -17,9 +17,11 @@ from typing import Any
 import numpy as np
 
 from graph_covis_pyg.methods import METHODS as _REGISTRY
+from graph_covis_pyg.methods import MANHATTAN_SUFFIX as _SUFFIX
+from graph_covis_pyg.methods import SNAPPED as _SNAPPED
 from graph_covis_pyg.metrics import summarize
 
-__all__ = ["METHODS", "PAPER_METHODS", "METHOD_LABELS", "MATCHING_METHODS", "REFERENCES", "REFERENCE_LABELS",
+__all__ = ["METHODS", "ALL_METHODS", "SNAPPED_METHODS", "METRIC_NAMES", "PAPER_METHODS", "METHOD_LABELS", "MATCHING_METHODS", "REFERENCES", "REFERENCE_LABELS",
            "METRICS", "STATS", "OURS", "make_record", "group_key", "check_same_groups", "connectivity_bucket",
            "Row", "Table", "stats_of", "size_name", "label_of"]
 
@@ -27,16 +29,26 @@ __all__ = ["METHODS", "PAPER_METHODS", "METHOD_LABELS", "MATCHING_METHODS", "REF
 #: those that use feature matches, the optional ``[matching]`` extra, rows present only when the
 #: benchmark ran them), and their table labels.
 METHODS = tuple(_REGISTRY)
+#: Every method and, right after it, its Manhattan-snapped variant
+#: (:data:`graph_covis_pyg.methods.SNAPPED`, rows present only when the benchmark ran them).
+ALL_METHODS = tuple(name for base in _REGISTRY for name in (base, base + _SUFFIX)
+                    if name in _REGISTRY or name in _SNAPPED)
+#: The Manhattan-snapped methods.
+SNAPPED_METHODS = tuple(_SNAPPED)
 #: The methods of the paper (the rows with published numbers, :data:`benchmarks.paper_numbers.PAPER`).
 PAPER_METHODS = tuple(m.name for m in _REGISTRY.values() if m.in_paper)
-METHOD_LABELS = {m.name: m.label for m in _REGISTRY.values()}
+METHOD_LABELS = {m.name: m.label for m in (*_REGISTRY.values(), *_SNAPPED.values())}
 #: The methods that need feature matches.
 MATCHING_METHODS = tuple(m.name for m in _REGISTRY.values() if m.needs_matches)
 #: Reference rows (no skill), tabulated apart from :data:`METHODS`, and their labels.
 REFERENCES = ("chance", "zero_motion")
 REFERENCE_LABELS = {"chance": "Chance", "zero_motion": "Zero motion"}
-#: Error kinds (record keys) and the statistics of each, in column order.
-METRICS = ("are_deg", "ate_m")
+#: Error kinds (record keys) and the statistics of each, in column order: ARE and ATE per
+#: panorama after alignment (the paper's), RRE per pair (no alignment,
+#: :func:`graph_covis_pyg.metrics.relative_rotation_errors`).
+METRICS = ("are_deg", "ate_m", "rre_deg")
+#: Column heads of each metric, and its unit.
+METRIC_NAMES = {"are_deg": ("ARE", "°"), "ate_m": ("ATE", "m"), "rre_deg": ("RRE", "°")}
 STATS = ("mean", "median", "std")
 OURS = "ours"
 
@@ -55,6 +67,7 @@ def make_record(
     connectivity_percent: float,
     ate_m: Sequence[float],
     are_deg: Sequence[float],
+    rre_deg: Sequence[float] | None = None,
     **extra: Any,
 ) -> dict[str, Any]:
     """One method's result on one group, as a JSON-serialisable dict.
@@ -68,13 +81,17 @@ def make_record(
         connectivity_percent: share (%) of connected pairs.
         ate_m: ``[N]`` position errors (metres).
         are_deg: ``[N]`` rotation errors (degrees).
+        rre_deg: ``[N (N - 1) / 2]`` relative rotation errors of the pairs (degrees), or ``None``.
         **extra: further JSON-serialisable fields (e.g. ``origin``).
     """
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    if method not in ALL_METHODS:
+        raise ValueError(f"method: expected one of {ALL_METHODS}, got {method!r}")
     n = len(pano_ids)
     if len(ate_m) != n or len(are_deg) != n:
         raise ValueError(f"{method} on group {group}: {len(ate_m)} ATE and {len(are_deg)} ARE values for {n} panoramas")
+    if rre_deg is not None and len(rre_deg) != n * (n - 1) // 2:
+        raise ValueError(f"{method} on group {group}: {len(rre_deg)} RRE values for {n * (n - 1) // 2} pairs")
+    rre = {} if rre_deg is None else {"rre_deg": [float(v) for v in rre_deg]}
     return {
         "method": method,
         "group": int(group),
@@ -85,6 +102,7 @@ def make_record(
         "connectivity_percent": float(connectivity_percent),
         "ate_m": [float(v) for v in ate_m],
         "are_deg": [float(v) for v in are_deg],
+        **rre,
         **extra,
     }
 
@@ -109,7 +127,7 @@ def check_same_groups(records: Sequence[Mapping[str, Any]]) -> list[str]:
         if key in by_method[r["method"]]:
             raise ValueError(f"{r['method']}: group {key[0]} ({key[2]}) appears twice")
         by_method[r["method"]][key] = r
-    methods = [m for m in METHODS if m in by_method]
+    methods = [m for m in ALL_METHODS if m in by_method]
     if not methods:
         return []
     ref = by_method[methods[0]]
@@ -190,9 +208,11 @@ class Table:
 
 
 def stats_of(records: Iterable[Mapping[str, Any]]) -> dict[str, dict[str, float]]:
-    """``{metric: summarize(pooled per-panorama errors)}`` of ``records`` (:data:`METRICS`)."""
+    """``{metric: summarize(pooled errors)}`` of ``records``, for each of :data:`METRICS` that every
+    record holds (records written before RRE existed have none)."""
     recs = list(records)
-    return {m: summarize(np.concatenate([np.asarray(r[m], dtype=np.float64) for r in recs])) for m in METRICS}
+    return {m: summarize(np.concatenate([np.asarray(r[m], dtype=np.float64) for r in recs])) for m in METRICS
+            if all(m in r for r in recs)}
 
 
 def size_name(n: int) -> str:

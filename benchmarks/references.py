@@ -9,7 +9,7 @@ import numpy as np
 from benchmarks.records import (OURS, REFERENCE_LABELS, REFERENCES, Row, Table, check_same_groups, size_name,
                                 stats_of)
 from benchmarks.tables import format_table
-from graph_covis_pyg.metrics import pose_errors
+from graph_covis_pyg.metrics import pose_errors, relative_rotation_errors
 
 __all__ = ["REFERENCES", "REFERENCE_LABELS", "REFERENCES_TITLE", "REFERENCES_NOTE", "chance_rng", "reference_poses",
            "reference_records", "build_reference_table", "references_by_size", "format_references"]
@@ -79,10 +79,12 @@ def reference_records(
             if len(truth) != g["size"]:
                 raise ValueError(f"group {g['group']}: {len(truth)} true poses for {g['size']} panoramas")
             rng = chance_rng(seed, g["group"]) if kind == "chance" else None
-            ate, are = pose_errors(reference_poses(kind, truth, rng), truth)
+            poses = reference_poses(kind, truth, rng)
+            ate, are = pose_errors(poses, truth)
             out.append({**{k: g[k] for k in ("group", "size", "space_id", "pano_ids", "fully_connected",
                                              "connectivity_percent")},
-                        "method": kind, "ate_m": [float(v) for v in ate], "are_deg": [float(v) for v in are]})
+                        "method": kind, "ate_m": [float(v) for v in ate], "are_deg": [float(v) for v in are],
+                        "rre_deg": [float(v) for v in relative_rotation_errors(poses, truth)]})
     return out
 
 

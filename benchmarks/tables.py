@@ -40,9 +40,11 @@ from typing import Any
 
 from benchmarks.paper_numbers import PAPER, PAPER_SOURCE
 from benchmarks.records import (
+    ALL_METHODS,
     MATCHING_METHODS,
     METHOD_LABELS,
     METHODS,
+    METRIC_NAMES,
     METRICS,
     OURS,
     PAPER_METHODS,
@@ -60,6 +62,7 @@ from benchmarks.records import (
 
 __all__ = [
     "METHODS",
+    "ALL_METHODS",
     "METHOD_LABELS",
     "MATCHING_METHODS",
     "PAPER_METHODS",
@@ -93,6 +96,8 @@ def _mark_best(rows: list[Row], decimals: int = 3) -> None:
         if len(cell) < 2:
             continue  # a lone row is not "best" of anything
         for m in METRICS:
+            if not all(m in r.stats for r in cell):  # type: ignore[operator]
+                continue
             for s in STATS:
                 vals = [round(r.stats[m][s], decimals) for r in cell]  # type: ignore[index]
                 low = min(vals)
@@ -152,7 +157,7 @@ def build_tables(records: Sequence[Mapping[str, Any]], paper: bool = False) -> d
         return ((r["size"], k), (size_name(r["size"]), label))
 
     return {
-        "by_size": _build("by_size", "ARE and ATE by group size", ("Group size",),
+        "by_size": _build("by_size", "ARE, ATE and RRE by group size", ("Group size",),
                           records, by_size, PAPER["by_size"] if paper else None),
         "by_connection": _build("by_connection", "Fully vs partially connected groups (ground-truth co-visibility > 0.1)",
                                 ("Group size", "Connection"), records, by_connection,
@@ -166,12 +171,16 @@ def build_tables(records: Sequence[Mapping[str, Any]], paper: bool = False) -> d
 # ----------------------------------------------------------------------------
 # Formatting
 # ----------------------------------------------------------------------------
-_HEAD = ["ARE mean (°)", "ARE median (°)", "ARE std (°)", "ATE mean (m)", "ATE median (m)", "ATE std (m)"]
+def _metrics_of(table: Table) -> list[str]:
+    """The metrics some row of ``table`` has (RRE is absent from the paper's rows and old results)."""
+    return [m for m in METRICS if any(r.stats is not None and m in r.stats for r in table.rows)]
 
 
 def _cells_of(table: Table, markdown: bool) -> tuple[list[str], list[list[str]]]:
     paper = any(r.source != OURS for r in table.rows)
-    head = [*table.key_names, "#Groups", "Method", *(["Source"] if paper else []), *_HEAD]
+    metrics = _metrics_of(table)
+    heads = [f"{METRIC_NAMES[m][0]} {s} ({METRIC_NAMES[m][1]})" for m in metrics for s in STATS]
+    head = [*table.key_names, "#Groups", "Method", *(["Source"] if paper else []), *heads]
     body = []
     prev: tuple[str, ...] | None = None
     for r in table.rows:
@@ -179,9 +188,9 @@ def _cells_of(table: Table, markdown: bool) -> tuple[list[str], list[list[str]]]
         keys = [k if prev is None or r.keys[: i + 1] != prev[: i + 1] else "" for i, k in enumerate(r.keys)]
         prev = r.keys
         nums = []
-        for m in METRICS:
+        for m in metrics:
             for s in STATS:
-                if r.stats is None:
+                if r.stats is None or m not in r.stats:
                     nums.append("")
                     continue
                 v = f"{r.stats[m][s]:.3f}"
@@ -196,13 +205,14 @@ def _cells_of(table: Table, markdown: bool) -> tuple[list[str], list[list[str]]]
 def format_table(table: Table, markdown: bool = False) -> str:
     """The table as GitHub markdown (best values in bold) or aligned text (best marked ``*``)."""
     head, body = _cells_of(table, markdown)
+    first_numeric = len(head) - len(STATS) * len(_metrics_of(table))
     if markdown:
         lines = [f"### {table.title}", "", "| " + " | ".join(head) + " |",
-                 "|" + "|".join(" --- " if i < len(head) - 6 else " ---: " for i in range(len(head))) + "|"]
+                 "|" + "|".join(" --- " if i < first_numeric else " ---: " for i in range(len(head))) + "|"]
         lines += ["| " + " | ".join(row) + " |" for row in body]
         return "\n".join(lines)
     widths = [max(len(h), *(len(row[i]) for row in body)) if body else len(h) for i, h in enumerate(head)]
-    numeric = range(len(head) - 6, len(head))
+    numeric = range(first_numeric, len(head))
 
     def line(cells: Sequence[str]) -> str:
         return "  ".join(c.rjust(w) if i in numeric else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths)))

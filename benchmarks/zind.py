@@ -68,7 +68,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from benchmarks import retrain as rt
-from benchmarks.differences import bootstrap_differences, format_differences
+from benchmarks.differences import bootstrap_differences, format_differences, snap_differences
 from benchmarks.references import build_reference_table, format_references, reference_records, references_by_size
 from benchmarks.tables import build_tables, format_matching_summary, format_tables, matching_summary
 from benchmarks.zind_inputs import (
@@ -83,6 +83,8 @@ from benchmarks.zind_inputs import (
     GROUP_SIZES,
     HERE,
     KINDS,
+    MANHATTAN_RENDER_WIDTH,
+    MANHATTAN_WORKERS,
     SMOKE_GROUPS_PER_SIZE,
     SMOKE_HOMES,
     SPLITS,
@@ -94,13 +96,17 @@ from benchmarks.zind_inputs import (
     load_eval_spaces,
     load_models,
     log,
+    manhattan_cache_dir,
+    manhattan_files,
     num_columns,
     prepare_synthetic,
     trained_render,
 )
 from benchmarks.zind_eval import SCORE_COLUMNS, evaluate, results_markdown
 from graph_covis_pyg.cli_types import int_at_least, positive_int
+from graph_covis_pyg.geometry.manhattan import ManhattanParams
 from graph_covis_pyg.io import atomic_write_text
+from graph_covis_pyg.posegraph.snap import MANHATTAN_MODES
 from graph_covis_pyg.publish import clean_stale_publish, new_staging, publish
 
 __all__ = ["run", "main", "parse_args", "check_out", "check_out_folder", "git_info", "make_matcher", "describe_data",
@@ -222,6 +228,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="also run Matches + PGO and the Hybrid (feature matches, the optional [matching] extra): "
                         "on, off, or auto (the default: on with --zind-root when the extra is installed, off on "
                         "synthetic homes)")
+    p.add_argument("--manhattan", choices=MANHATTAN_MODES, default="auto",
+                   help="also run every method snapped to the panoramas' Manhattan yaws (rows <method> + Manhattan): "
+                        "auto (the default: the panoramas whose line segments pass the confidence thresholds), on "
+                        "(every panorama with a yaw), or off (no such rows); synthetic homes are read for it from a "
+                        f"{MANHATTAN_RENDER_WIDTH} px render of the same panoramas")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
     if args.retrain and args.preset != "cpu":
@@ -379,7 +390,7 @@ def run(args: argparse.Namespace) -> int:
                               "score_columns": SCORE_COLUMNS, "graphcovis_origins": args.origins}
 
     # 2. data and groups
-    _, spaces, _, data_config = describe_data(args, info, progress)
+    data_root, spaces, _, data_config = describe_data(args, info, progress)
     config.update(data_config)
     dataset, by_size = _groups(args, spaces, width_cols, height)
     log(f"{len(dataset)} groups of {len(spaces)} spaces ({config['panos']} panoramas) on {device}")
@@ -397,16 +408,26 @@ def run(args: argparse.Namespace) -> int:
                               "cache": str(matcher.extractor.cache.folder) if matcher.extractor.cache else None}
         log(f"feature matching: {matcher.settings.extractor} + LightGlue on the {matcher.settings.projection} image, "
             f"{matcher.settings.width} px wide (features cached in {config['matching']['cache']})")
-    records, results = evaluate(dataset, models, progress, origins=args.origins, matcher=matcher)
+    manhattan_file = None
+    if args.manhattan != "off":
+        manhattan_file = manhattan_files(data_root, data_config, args, progress)
+        config["manhattan"] = {"mode": args.manhattan, "params": dataclasses.asdict(ManhattanParams()),
+                               "width": MANHATTAN_RENDER_WIDTH if args.zind_root is None else "the image files'"}
+    records, results = evaluate(dataset, models, progress, origins=args.origins, matcher=matcher,
+                                manhattan=args.manhattan, manhattan_file=manhattan_file,
+                                manhattan_cache=manhattan_cache_dir(), workers=MANHATTAN_WORKERS)
 
     # 4. tables, differences, reference rows
     tables = build_tables(records, paper=args.zind_root is not None)
     match_summary = matching_summary(records)
     differences = bootstrap_differences(records, seed=args.seed)
+    snap_diffs = snap_differences(records, seed=args.seed)
     refs = reference_records(records, {r.index: r.world_pose for r in results}, seed=args.seed)
     ref_table = build_reference_table(refs)
     print("\n" + format_tables(tables) + "\n" + format_references(ref_table) + "\n" + format_differences(differences)
           + "\n", flush=True)
+    if snap_diffs:
+        print(format_differences(snap_diffs, snap=True) + "\n", flush=True)
     if match_summary:
         print(format_matching_summary(match_summary) + "\n", flush=True)
 
@@ -419,11 +440,12 @@ def run(args: argparse.Namespace) -> int:
         "records": records,
         "tables": {k: t.to_dict() for k, t in tables.items()},
         "differences": [d.to_dict() for d in differences],
+        "snap_differences": [d.to_dict() for d in snap_diffs],
         "references": references_by_size(refs),
         "matching": match_summary,
     }
     figures = _write_results(args.out, payload, records, results, lambda figs: results_markdown(
-        tables, config, figs, differences, ref_table, match_summary), start)
+        tables, config, figs, differences, ref_table, match_summary, snap_diffs), start)
     log(f"wrote {args.out / 'results.json'}, results.md and {len(figures)} figures in {time.time() - start:.0f} s")
     return 0
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -12,7 +12,8 @@ from benchmarks.differences import format_differences
 from benchmarks.records import Table, make_record
 from benchmarks.references import format_references
 from benchmarks.tables import format_matching_summary, format_tables
-from graph_covis_pyg.methods import METHODS, GroupRun
+from benchmarks.zind_inputs import log
+from graph_covis_pyg.methods import METHODS, SNAPPED, GroupRun
 
 __all__ = ["SCORE_COLUMNS", "GroupResult", "evaluate", "results_markdown"]
 
@@ -38,6 +39,8 @@ class GroupResult:
 
 def evaluate(
     dataset: Any, models: dict[str, Any], progress: bool = True, origins: str = "select", matcher: Any = None,
+    manhattan: str = "off", manhattan_file: Callable[[Path], Path] | None = None,
+    manhattan_cache: Path | None = None, workers: int = 1,
 ) -> tuple[list[dict], list[GroupResult]]:
     r"""Run the methods on every group of an eval-mode ``GroupDataset``.
 
@@ -51,6 +54,12 @@ def evaluate(
     with feature matches adds its record fields (``matching.to_dict()``: ``connected``,
     ``match_factors``, ``matching_contributed``, ``hybrid_start``).
 
+    With ``manhattan`` ``"auto"`` or ``"on"`` every method also runs snapped to the panoramas'
+    Manhattan yaws (``<method>+manhattan``, :mod:`graph_covis_pyg.posegraph.snap`), read from
+    ``manhattan_file(image_path)`` (default: the image itself; the synthetic benchmark passes a
+    finer render of the same panorama), all detected first with ``workers`` processes and kept in
+    ``manhattan_cache``. Every record holds ``rre_deg``, the pairs' relative rotation errors.
+
     Returns:
         ``(records, results)``: :func:`benchmarks.records.make_record` dicts (method-major per
         group) and the per-group :class:`GroupResult`\ s. Connectivity comes from ground-truth
@@ -59,9 +68,19 @@ def evaluate(
     from tqdm.auto import tqdm
 
     from graph_covis_pyg.geometry.labels import pair_score_matrix
-    from graph_covis_pyg.metrics import group_connectivity, pose_errors
+    from graph_covis_pyg.metrics import group_connectivity, pose_errors, relative_rotation_errors
+    from graph_covis_pyg.posegraph.snap import manhattan_of_files
 
     methods = [m.name for m in METHODS.values() if matcher is not None or not m.needs_matches]
+    if manhattan != "off":
+        methods = [name for m in methods for name in (m, SNAPPED[m + "+manhattan"].name)]
+    to_file = manhattan_file or (lambda p: p)
+    manhattan_memo: dict[str, Any] = {}
+    if manhattan != "off":
+        files = list(dict.fromkeys(to_file(dataset.spaces[spec.space].panos[p].image_path)
+                                   for spec in dataset.groups for p in spec.panos))
+        log(f"Manhattan yaws of {len(files)} panoramas ({workers} processes; cached in {manhattan_cache})")
+        manhattan_of_files(files, manhattan_memo, cache_dir=manhattan_cache, workers=workers)
     records: list[dict] = []
     results: list[GroupResult] = []
     space_scores: dict[int, np.ndarray] = {}
@@ -77,16 +96,21 @@ def evaluate(
         heights = [space.panos[p].camera_height for p in spec.panos]
         res = GroupResult(k, data.space_id, list(data.pano_id), scores, truth, data.boundary.numpy(),
                           float(np.mean(heights)))
-        run = GroupRun(data.img, models, paths=[space.panos[p].image_path for p in spec.panos], camera_heights=heights,
-                       matcher=matcher, edge_memo=edge_memo, origins=origins, columns=res.boundary.shape[1])
+        paths = [space.panos[p].image_path for p in spec.panos]
+        run = GroupRun(data.img, models, paths=paths, camera_heights=heights,
+                       matcher=matcher, edge_memo=edge_memo, origins=origins, columns=res.boundary.shape[1],
+                       manhattan="auto" if manhattan == "off" else manhattan,
+                       manhattan_paths=[to_file(p) for p in paths], manhattan_memo=manhattan_memo)
         conn = group_connectivity(scores)
         for m in methods:
             pred = res.predictions[m] = run.run(m)
             ate, are = res.errors[m] = pose_errors(pred.poses, truth)
             extra = pred.matching.to_dict() if pred.matching is not None else {}
+            if pred.snapped is not None:
+                extra["snapped"] = [bool(v) for v in pred.snapped]
             records.append(make_record(
                 m, k, res.space_id, res.pano_ids, conn["fully_connected"], conn["connectivity_percent"],
-                ate, are, origin=int(pred.origin), **extra,
+                ate, are, relative_rotation_errors(pred.poses, truth), origin=int(pred.origin), **extra,
             ))
         results.append(res)
     return records, results
@@ -94,11 +118,12 @@ def evaluate(
 
 def results_markdown(
     tables: dict[str, Any], config: dict[str, Any], figures: Sequence[str], differences: Sequence[Any] = (),
-    references: Table | None = None, matching: dict[str, Any] | None = None,
+    references: Table | None = None, matching: dict[str, Any] | None = None, snapped: Sequence[Any] = (),
 ) -> str:
     """``results.md``: what was evaluated, the three tables, the reference rows
     (:func:`~benchmarks.references.build_reference_table`, when given), Graph-CoVis minus each
-    baseline with its bootstrap interval, links to the figures."""
+    baseline with its bootstrap interval, each method with the Manhattan snap minus without
+    (``snapped``, :func:`~benchmarks.differences.snap_differences`), links to the figures."""
     ck = config["checkpoints"]
     lines = [
         "# Graph-CoVis benchmark", "",
@@ -108,8 +133,15 @@ def results_markdown(
         "Checkpoints: " + ", ".join(f"`{Path(v['path']).name}` (sha256 {v['sha256'][:12]})" for v in ck.values()) + ".  ",
         "Errors per panorama after least-squares SE(2) alignment onto the ground truth: ARE in degrees, "
         f"ATE in metres; connectivity from ground-truth co-visibility at {config['score_columns']} columns "
-        "(a pair is connected when its score > 0.1).",
+        "(a pair is connected when its score > 0.1). RRE: per pair of a group, the error of the relative yaw, "
+        "in degrees (no alignment, so position errors do not blur it).",
     ]
+    if "manhattan" in config:
+        mh = config["manhattan"]
+        lines[-1] += "  "
+        lines.append(f"Rows `+ Manhattan`: the method's yaws snapped to each panorama's Manhattan yaw from line "
+                     f"segments (`--manhattan {mh['mode']}`, read from {mh['width']} px wide images), positions "
+                     "solved again from the method's relative translations.")
     if config["graphcovis_origins"] != "select":
         lines[-1] += "  "
         lines.append("Graph-CoVis poses: the average of the N origin hypotheses (`--origins average`), "
@@ -128,5 +160,8 @@ def results_markdown(
                   "cannot tell the two methods apart on that measure."
                   + (" n/a: the groups of that size come from one home (e.g. the public sample tour), so there is "
                      "no interval over homes." if any(d.low is None for d in differences) else ""), ""]
+    if snapped:
+        lines += [format_differences(snapped, snap=True, markdown=True), "",
+                  "✓: the interval lies below 0 (the snap lowers the error), ✗: above 0.", ""]
     lines += [f"![{Path(f).stem}]({f})" for f in figures]
     return "\n".join(lines) + "\n"

@@ -8,14 +8,15 @@ import re
 import shutil
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from graph_covis_pyg.io import atomic_write_json
 from graph_covis_pyg.weights import shipped_checkpoint
 
 __all__ = ["BenchmarkError", "log", "checkpoint_paths", "load_models", "trained_render", "leakage_warning",
            "image_height", "num_columns", "synthetic_folder", "synthetic_homes_ready", "write_synthetic_homes",
-           "prepare_synthetic", "load_eval_spaces"]
+           "prepare_synthetic", "load_eval_spaces", "MANHATTAN_RENDER_WIDTH", "MANHATTAN_WORKERS", "manhattan_files",
+           "manhattan_cache_dir"]
 
 HERE = Path(__file__).resolve().parent
 #: The shipped weights, installed with the package (:mod:`graph_covis_pyg.weights`).
@@ -282,6 +283,34 @@ def prepare_synthetic(data_dir: Path, seed: int, homes: int, width: int, progres
             f"into {folder}")
         write_synthetic_homes(folder, seed, homes, width, progress, split, style)
     return folder
+
+
+#: Width of the render the synthetic benchmark reads Manhattan yaws from: line segments need more
+#: pixels than the models (at 256 px most panoramas abstain, at 512 px 69% of flagged pairs are
+#: within 1°, at 1024 px all of them; docs/manhattan.md).
+MANHATTAN_RENDER_WIDTH = 1024
+#: Processes that detect the Manhattan yaws (line segments are per panorama and CPU-bound).
+MANHATTAN_WORKERS = 2
+
+
+def manhattan_files(root: Path, data_config: dict[str, Any], args: Any, progress: bool) -> Callable[[str], Path]:
+    """Where each panorama's Manhattan yaw is read from: the image itself for real ZInD (and for
+    synthetic homes at least :data:`MANHATTAN_RENDER_WIDTH` wide), else the same panorama in a
+    :data:`MANHATTAN_RENDER_WIDTH`-wide render of the same homes (generated when missing; each home
+    is a pure function of its seed and index, so the two renders show the same scene)."""
+    if args.zind_root is not None or data_config["width"] >= MANHATTAN_RENDER_WIDTH:
+        return Path
+    fine = prepare_synthetic(args.data_dir, args.seed, args.homes, MANHATTAN_RENDER_WIDTH, progress, args.split,
+                             data_config["style"])
+    base = Path(root).resolve()
+    return lambda p: fine / Path(p).resolve().relative_to(base)
+
+
+def manhattan_cache_dir() -> Path:
+    """Folder of the Manhattan yaws already detected (:func:`graph_covis_pyg.posegraph.snap.default_cache_dir`)."""
+    from graph_covis_pyg.posegraph.snap import default_cache_dir
+
+    return default_cache_dir()
 
 
 # ----------------------------------------------------------------------------

@@ -49,6 +49,8 @@ class GroupPrediction:
             :class:`~graph_covis_pyg.posegraph.HybridInfo` from :func:`predict_hybrid`).
         snapped: ``+manhattan`` methods only: ``[N]`` bool, the panoramas whose yaw the Manhattan
             snap set (:mod:`graph_covis_pyg.posegraph.snap`).
+        manhattan: ``+manhattan`` methods only: each panorama's
+            :class:`~graph_covis_pyg.geometry.manhattan.ManhattanYaw` (or ``None``), the snap's input.
     """
 
     poses: np.ndarray
@@ -59,6 +61,7 @@ class GroupPrediction:
     method: str = "graphcovis"
     matching: MatchGraphInfo | HybridInfo | None = None
     snapped: np.ndarray | None = None
+    manhattan: list | None = None
 
 
 def as_images(images: Tensor | Sequence[np.ndarray]) -> Tensor:

@@ -1,6 +1,7 @@
 """``graph-covis predict``: poses of your own panoramas, as a table, JSON and a top-down plot.
 
     graph-covis predict a.jpg b.jpg c.jpg [--checkpoint CKPT] [--method graphcovis|greedy|pgo|matches|hybrid]
+                        [--manhattan auto|on|off]
                         [--json out.json] [--plot out.png] [--camera-height 1.5] [--device cpu|cuda]
 
 Images are upright equirectangular panoramas of any 2:1 size, resized to the model's input
@@ -36,7 +37,7 @@ from .cli_types import positive_int
 from .data.images import check_pano_image, load_pano
 from .errors import CheckpointError, UsageError, ZindFormatError
 from .io import atomic_write_text, check_output_path, file_sha256, same_file
-from .methods import METHODS
+from .methods import MANHATTAN_SUFFIX, METHODS
 from .plotting import DEFAULT_CAMERA_HEIGHT
 
 if TYPE_CHECKING:
@@ -165,6 +166,7 @@ def predict_files(
     knn: int | None = None,
     origins: str = "select",
     camera_height: float = DEFAULT_CAMERA_HEIGHT,
+    manhattan: str = "auto",
 ) -> tuple["GroupPrediction", Path | None]:
     """Poses of a group of panorama files.
 
@@ -186,6 +188,10 @@ def predict_files(
             :func:`~graph_covis_pyg.inference.average_hypotheses`).
         camera_height: ``matches`` and ``hybrid``: camera height above the floor (metres) that
             turns matched floor points into baseline lengths (default: 1.5).
+        manhattan: the Manhattan snap (:mod:`graph_covis_pyg.posegraph.snap`): ``"auto"`` (the
+            default) snaps the yaws of the panoramas whose line segments give a confident
+            Manhattan yaw and solves the positions again, ``"on"`` every panorama with a yaw,
+            ``"off"`` none (the method's own poses).
 
     Returns:
         ``(prediction, checkpoint path)``; ``prediction.poses [N, 3]`` = ``origin_T_i``
@@ -196,6 +202,10 @@ def predict_files(
             an image given twice: the same file or the same bytes).
     """
     paths = _check_inputs(images, method, device)
+    from .posegraph.snap import MANHATTAN_MODES
+
+    if manhattan not in MANHATTAN_MODES:
+        raise UsageError(f"--manhattan {manhattan!r}: expected one of {', '.join(MANHATTAN_MODES)}")
     if origins not in ORIGINS:
         raise UsageError(f"--origins {origins!r}: expected select or average")
     if origins != "select" and (method != "graphcovis" or knn is not None):
@@ -223,8 +233,10 @@ def predict_files(
         models[spec.checkpoint] = model
     from .methods import run_method
 
-    pred = run_method(method, imgs, models, paths=paths, camera_heights=camera_height,
-                      matcher=_matcher(device) if spec.needs_matches else None, origins=origins, knn=knn)
+    name = method if manhattan == "off" else method + MANHATTAN_SUFFIX
+    pred = run_method(name, imgs, models, paths=paths, camera_heights=camera_height,
+                      matcher=_matcher(device) if spec.needs_matches else None, origins=origins, knn=knn,
+                      manhattan=manhattan)
     return pred, ckpt_path
 
 
@@ -243,8 +255,10 @@ def prediction_to_dict(
     poses: [{image, x_m, y_m, yaw_deg}], covis: [[...]]}`` (``covis`` is ``[N, N]`` in [0, 1]),
     plus ``message_edges: [[source, target], ...]`` for a k-NN prediction (``--knn``) and
     ``matching`` for ``matches`` / ``hybrid`` (the pairs whose match factors were used,
-    ``matching_contributed``; ``connected`` for ``matches``). ``checkpoint`` is ``null`` for
-    ``matches``."""
+    ``matching_contributed``; ``connected`` for ``matches``). With the Manhattan snap (method
+    ``<name>+manhattan``) each pose carries ``manhattan: {yaw_mod90_deg, confidence,
+    is_manhattan, snapped}`` (``yaw_mod90_deg`` ``null`` where no horizontal line was found).
+    ``checkpoint`` is ``null`` for ``matches``."""
     names = [str(p) for p in images]
     poses = [{"image": name, "x_m": float(x), "y_m": float(y), "yaw_deg": float(np.degrees(yaw))}
              for name, (x, y, yaw) in zip(names, np.asarray(pred.poses, dtype=np.float64))]
@@ -256,6 +270,14 @@ def prediction_to_dict(
         "poses": poses,
         "covis": np.asarray(pred.covis, dtype=np.float64).round(6).tolist(),
     }
+    if pred.snapped is not None:
+        answers = pred.manhattan or [None] * len(poses)
+        for pose, m, snapped in zip(poses, answers, pred.snapped):
+            finite = m is not None and bool(np.isfinite(m.yaw))
+            pose["manhattan"] = {"yaw_mod90_deg": float(np.degrees(m.yaw)) if finite else None,
+                                 "confidence": float(m.confidence) if m is not None else 0.0,
+                                 "is_manhattan": bool(m is not None and m.is_manhattan),
+                                 "snapped": bool(snapped)}
     edge_index = getattr(pred, "edge_index", None)
     if edge_index is not None:
         record["message_edges"] = np.asarray(edge_index).T.tolist()
@@ -284,6 +306,12 @@ def format_prediction(record: dict[str, Any]) -> str:
         mark = "*" if i == record["origin"] else " "
         lines.append(f"{mark}{i:>2}  {p['image']:<{wn}}  {p['x_m']:>8.3f}  {p['y_m']:>8.3f}  {p['yaw_deg']:>8.2f}")
     n = len(names)
+    flags = [p.get("manhattan") for p in record["poses"]]
+    if any(f is not None for f in flags):
+        snapped = [str(k) for k, f in enumerate(flags) if f and f["snapped"]]
+        lines += ["", "Manhattan snap (yaw from line segments): "
+                  + (f"yaws of {', '.join(snapped)} snapped, positions solved again" if snapped
+                     else "no yaw snapped (fewer than 2 panoramas with a confident Manhattan yaw)")]
     info = record.get("matching")
     if info is not None:
         pairs = ", ".join(f"{i}-{j}" for i, j in info["match_factors"]) or "none"
@@ -291,7 +319,7 @@ def format_prediction(record: dict[str, Any]) -> str:
         if "connected" in info and not all(info["connected"]):
             lines.append("not connected to the origin by matches (placed at the origin): "
                          + ", ".join(str(k) for k, c in enumerate(info["connected"]) if not c))
-    title = ("co-visibility (mean predicted, 0 to 1):" if record["method"] != "matches"
+    title = ("co-visibility (mean predicted, 0 to 1):" if record["method"].removesuffix(MANHATTAN_SUFFIX) != "matches"
              else "match score (inliers / (inliers + threshold), 0 to 1):")
     lines += ["", title, "     " + "".join(f"{f'[{j}]':>6}" for j in range(n))]
     for i, row in enumerate(record["covis"]):
@@ -329,6 +357,10 @@ def add_predict_parser(sub: Any) -> argparse.ArgumentParser:
                    help="graphcovis (Graph-CoVis checkpoint), CoVisPose + greedy / pgo, matches (feature matches + "
                         "pose graph, no model) or hybrid (Graph-CoVis + feature matches); matches and hybrid need "
                         "the [matching] extra (default: graphcovis)")
+    p.add_argument("--manhattan", default="auto", choices=("auto", "on", "off"),
+                   help="snap each panorama's yaw to its Manhattan yaw from line segments (the nearest of its 4 "
+                        "hypotheses) and solve the positions again: auto (the default: the panoramas whose lines "
+                        "give a confident yaw), on (every panorama with a yaw) or off (the method's own poses)")
     p.add_argument("--json", help="write the poses and co-visibility here")
     p.add_argument("--plot", help="write a top-down figure here (.png, .pdf, .svg, ...)")
     p.add_argument("--camera-height", type=_camera_height, default=DEFAULT_CAMERA_HEIGHT, metavar="M",
@@ -437,7 +469,7 @@ def _run_predict(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(f"--plot {exc}") from exc
     pred, ckpt = predict_files(args.images, args.checkpoint, args.method, args.device, args.knn, args.origins,
-                               camera_height)
+                               camera_height, args.manhattan)
     record = prediction_to_dict(pred, args.images, ckpt)
     bad = [p["image"] for p in record["poses"] if not all(np.isfinite([p["x_m"], p["y_m"], p["yaw_deg"]]))]
     if bad or not np.isfinite(record["covis"]).all():

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from graph_covis_pyg.methods import METHODS, GroupRun, Method, method, run_method
+from graph_covis_pyg.methods import MANHATTAN_SUFFIX, METHODS, SNAPPED, GroupRun, Method, method, run_method
 from graph_covis_pyg.weights import SHIPPED_CHECKPOINTS
 
 
@@ -26,7 +26,9 @@ def test_the_command_line_and_the_tables_read_the_registry():
     from benchmarks import tables
 
     assert tables.METHODS == tuple(METHODS)
-    assert tables.METHOD_LABELS == {n: m.label for n, m in METHODS.items()}
+    assert tables.METHOD_LABELS == {n: m.label for n, m in (*METHODS.items(), *SNAPPED.items())}
+    # every method, then its Manhattan-snapped variant
+    assert tables.ALL_METHODS == tuple(n for b in METHODS for n in (b, SNAPPED[b + MANHATTAN_SUFFIX].name))
 
 
 def test_unknown_names_and_missing_inputs_are_refused():

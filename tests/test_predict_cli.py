@@ -66,7 +66,11 @@ def test_predict_each_method_writes_json_and_plot(work):
         assert res.returncode == 0, (method, res.stderr)
         assert "Warning" not in res.stderr, res.stderr  # torch_geometric's import warning is filtered
         rec = json.loads((work / f"{method}.json").read_text())
-        assert rec["method"] == method
+        # the default --manhattan auto: the snapped variant, with every panorama's flags (noise
+        # images have no confident Manhattan yaw, so none is snapped)
+        assert rec["method"] == method + "+manhattan"
+        assert all(p["manhattan"]["snapped"] is False for p in rec["poses"])
+        assert "no yaw snapped" in res.stdout
         assert Path(rec["checkpoint"]) == (work / args[args.index("--checkpoint") + 1]).resolve()
         assert [p["image"] for p in rec["poses"]] == imgs
         o = rec["origin"]
@@ -263,7 +267,7 @@ def test_predict_without_checkpoint_uses_the_installed_weights_from_any_folder(w
     assert res.returncode == 0, res.stderr
     rec = json.loads((tmp_path / "out.json").read_text())
     assert Path(rec["checkpoint"]) == shipped_checkpoint("graphcovis").resolve()
-    assert rec["method"] == "graphcovis" and len(rec["poses"]) == 3
+    assert rec["method"] == "graphcovis+manhattan" and len(rec["poses"]) == 3
 
 
 def test_boundary_to_floor_points_hand_computed():
@@ -416,7 +420,11 @@ def test_predict_matches_and_hybrid_write_json_and_plot(work, monkeypatch, capsy
         out = capsys.readouterr()
         assert code == 0, out.err
         rec = json.loads((work / f"{method}.json").read_text())
-        assert rec["method"] == method
+        # the default --manhattan auto: the snapped variant, with every panorama's flags (noise
+        # images have no confident Manhattan yaw, so none is snapped)
+        assert rec["method"] == method + "+manhattan"
+        assert all(p["manhattan"]["snapped"] is False for p in rec["poses"])
+        assert "no yaw snapped" in out.out
         assert (rec["checkpoint"] is None) == (method == "matches")
         assert [p["image"] for p in rec["poses"]] == imgs
         assert [rec["poses"][rec["origin"]][k] for k in ("x_m", "y_m", "yaw_deg")] == [0.0, 0.0, 0.0]
@@ -509,3 +517,34 @@ def test_non_finite_weights_are_refused_and_no_json_is_written(work, tmp_path, c
                  "--json", str(out)]) == 2
     (line,) = capsys.readouterr().err.splitlines()
     assert f"the weight {name!r} holds NaN" in line and not out.exists()
+
+
+def test_manhattan_snap_sets_relative_yaws_to_the_line_segments_and_off_keeps_the_method(work, capsys):
+    """On real panoramas (``--manhattan on``) every relative yaw is a Manhattan hypothesis: the
+    difference of the two panoramas' yaws from line segments, modulo 90°; ``off`` is the plain
+    method, with no flags."""
+    from graph_covis_pyg.cli import main
+    from graph_covis_pyg.testing import zind_sample_root
+
+    panos = sorted((zind_sample_root(skip=True) / "000" / "panos").glob("*.jpg"))[:3]
+    recs = {}
+    for mode in ("on", "off"):
+        out = work / f"snap_{mode}.json"
+        assert main(["predict", *map(str, panos), "--checkpoint", str(work / "graphcovis.pt"),
+                     "--manhattan", mode, "--json", str(out)]) == 0
+        recs[mode] = json.loads(out.read_text())
+    capsys.readouterr()
+    assert recs["off"]["method"] == "graphcovis" and all("manhattan" not in p for p in recs["off"]["poses"])
+    on = recs["on"]
+    assert on["method"] == "graphcovis+manhattan" and on["origin"] == recs["off"]["origin"]
+    flags = [p["manhattan"] for p in on["poses"]]
+    assert all(f["snapped"] and f["yaw_mod90_deg"] is not None for f in flags)
+    yaw = np.array([p["yaw_deg"] for p in on["poses"]])
+    mh = np.array([f["yaw_mod90_deg"] for f in flags])
+    for i in range(3):
+        for j in range(3):
+            d = (yaw[i] - yaw[j]) - (mh[i] - mh[j])
+            assert abs((d + 45.0) % 90.0 - 45.0) < 1e-6, (i, j, d)
+    # the snap keeps the method's yaws to the nearest hypothesis: within 45° of the unsnapped ones
+    off = np.array([p["yaw_deg"] for p in recs["off"]["poses"]])
+    assert np.all(np.abs((yaw - off + 180.0) % 360.0 - 180.0) <= 45.0 + 1e-6)

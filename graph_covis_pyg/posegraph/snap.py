@@ -27,7 +27,7 @@ from ..geometry.manhattan import ManhattanParams, ManhattanYaw, manhattan_yaw, s
 if TYPE_CHECKING:
     from ..inference import GroupPrediction
 
-__all__ = ["MANHATTAN_MODES", "MANHATTAN_WIDTH", "manhattan_of_files", "snap_poses", "snap_prediction"]
+__all__ = ["MANHATTAN_MODES", "MANHATTAN_WIDTH", "default_cache_dir", "manhattan_of_files", "snap_poses", "snap_prediction"]
 
 #: ``--manhattan`` choices: ``auto`` snaps the panoramas answered Manhattan (confidence, second
 #: peak and support past :class:`~graph_covis_pyg.geometry.manhattan.ManhattanParams`' thresholds,
@@ -37,25 +37,89 @@ MANHATTAN_MODES = ("auto", "on", "off")
 MANHATTAN_WIDTH = 2048
 
 
-def manhattan_of_files(paths: Sequence[str | os.PathLike], memo: MutableMapping[str, ManhattanYaw] | None = None,
-                       params: ManhattanParams = ManhattanParams()) -> list[ManhattanYaw]:
-    """:class:`~graph_covis_pyg.geometry.manhattan.ManhattanYaw` of each image file (read at its own
-    size, at most :data:`MANHATTAN_WIDTH` wide), memoised by resolved path in ``memo``."""
+def _params_key(params: ManhattanParams) -> str:
+    import hashlib
+    import json
+
+    text = json.dumps(dataclasses.asdict(params), sort_keys=True) + f"w{MANHATTAN_WIDTH}"
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _to_json(m: ManhattanYaw) -> dict:
+    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in dataclasses.asdict(m).items()}
+
+
+def _from_json(d: dict) -> ManhattanYaw:
+    return ManhattanYaw(**{k: (float("nan") if v is None else v) for k, v in d.items()})
+
+
+def _one_file(args: tuple[str, ManhattanParams]) -> ManhattanYaw:
     from ..data.images import check_pano_image, load_pano
 
-    out = []
-    for p in paths:
-        key = str(Path(p).resolve())
-        if memo is not None and key in memo:
-            out.append(memo[key])
+    path, params = args
+    _, height = check_pano_image(path)
+    return manhattan_yaw(load_pano(path, min(height, MANHATTAN_WIDTH // 2)), params)   # [3, H, 2H] uint8
+
+
+def manhattan_of_files(paths: Sequence[str | os.PathLike], memo: MutableMapping[str, ManhattanYaw] | None = None,
+                       params: ManhattanParams = ManhattanParams(), cache_dir: str | os.PathLike | None = None,
+                       workers: int = 1, progress: bool = False) -> list[ManhattanYaw]:
+    """:class:`~graph_covis_pyg.geometry.manhattan.ManhattanYaw` of each image file, read at its own
+    size (at most :data:`MANHATTAN_WIDTH` wide).
+
+    Args:
+        paths: the image files.
+        memo: answers by resolved path, shared by groups with common panoramas (read and filled).
+        params: the detector's settings.
+        cache_dir: a folder of answers on disk, one small JSON per image content (sha256) and
+            settings, so that a second run reads instead of detecting (default: none).
+        workers: processes for the images not found in ``memo`` or ``cache_dir`` (default: 1).
+        progress: a progress bar over the images detected.
+    """
+    from ..io import atomic_write_json, file_sha256
+
+    keys = [str(Path(p).resolve()) for p in paths]
+    memo = {} if memo is None else memo
+    cache = None if cache_dir is None else Path(cache_dir)
+    todo: dict[str, Path | None] = {}
+    for key in dict.fromkeys(keys):
+        if key in memo:
             continue
-        width, height = check_pano_image(p)
-        img = load_pano(p, min(height, MANHATTAN_WIDTH // 2))           # [3, H, 2H] uint8
-        found = manhattan_yaw(img, params)
-        if memo is not None:
-            memo[key] = found
-        out.append(found)
-    return out
+        entry = None if cache is None else cache / f"{file_sha256(key)[:32]}-{_params_key(params)}.json"
+        if entry is not None and entry.is_file():
+            import json
+
+            try:
+                memo[key] = _from_json(json.loads(entry.read_text()))
+                continue
+            except (ValueError, TypeError, KeyError):
+                pass                                     # a damaged entry: detect again
+        todo[key] = entry
+    if todo:
+        from tqdm.auto import tqdm
+
+        jobs = [(k, params) for k in todo]
+        bar = dict(total=len(jobs), desc="Manhattan yaw", unit="pano", disable=not progress)
+        if workers > 1 and len(jobs) > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=mp.get_context("fork")) as pool:
+                found = list(tqdm(pool.map(_one_file, jobs, chunksize=4), **bar))
+        else:
+            found = [_one_file(j) for j in tqdm(jobs, **bar)]
+        for (key, entry), m in zip(todo.items(), found):
+            memo[key] = m
+            if entry is not None:
+                entry.parent.mkdir(parents=True, exist_ok=True)
+                atomic_write_json(entry, _to_json(m))
+    return [memo[k] for k in keys]
+
+
+def default_cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/graph-covis/manhattan`` (``~/.cache/graph-covis/manhattan``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "graph-covis" / "manhattan"
 
 
 def snap_poses(poses: np.ndarray, manhattan: Sequence[ManhattanYaw | None], origin: int,
@@ -89,9 +153,9 @@ def snap_poses(poses: np.ndarray, manhattan: Sequence[ManhattanYaw | None], orig
 
 def snap_prediction(pred: "GroupPrediction", manhattan: Sequence[ManhattanYaw | None],
                     mode: str = "auto") -> "GroupPrediction":
-    """A copy of ``pred`` with :func:`snap_poses`' poses, ``method`` suffixed ``+manhattan`` and
-    ``snapped`` set to the mask of snapped panoramas (Graph-CoVis's per-origin hypotheses are
-    dropped: they are not snapped)."""
+    """A copy of ``pred`` with :func:`snap_poses`' poses, ``method`` suffixed ``+manhattan``,
+    ``snapped`` set to the mask of snapped panoramas and ``manhattan`` to the answers it read
+    (Graph-CoVis's per-origin hypotheses are dropped: they are not snapped)."""
     poses, mask = snap_poses(pred.poses, manhattan, pred.origin, mode)
     return dataclasses.replace(pred, poses=poses, hypotheses=None, method=f"{pred.method}+manhattan",
-                               snapped=mask)
+                               snapped=mask, manhattan=list(manhattan))
