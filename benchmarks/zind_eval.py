@@ -80,7 +80,7 @@ def evaluate(
         files = list(dict.fromkeys(to_file(dataset.spaces[spec.space].panos[p].image_path)
                                    for spec in dataset.groups for p in spec.panos))
         log(f"Manhattan yaws of {len(files)} panoramas ({workers} processes; cached in {manhattan_cache})")
-        manhattan_of_files(files, manhattan_memo, cache_dir=manhattan_cache, workers=workers)
+        manhattan_of_files(files, manhattan_memo, cache_dir=manhattan_cache, workers=workers, progress=progress)
     records: list[dict] = []
     results: list[GroupResult] = []
     space_scores: dict[int, np.ndarray] = {}

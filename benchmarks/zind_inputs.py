@@ -44,6 +44,8 @@ DEFAULT_GROUPS_PER_SIZE = 100
 #: One torch thread: evaluation is many small forward passes, and on 2 cores shared with another
 #: job (a training run) two threads measured about twice as slow in wall time as one.
 DEFAULT_THREADS = 1
+#: Processes that render the synthetic homes (the images do not depend on it).
+RENDER_WORKERS = min(2, os.cpu_count() or 1)
 SMOKE_GROUPS_PER_SIZE = 3
 SMOKE_HOMES = 20
 GROUP_SIZES = (3, 4, 5)
@@ -267,7 +269,8 @@ def write_synthetic_homes(
             shutil.rmtree(e) if e.is_dir() else e.unlink()
     folder.mkdir(parents=True, exist_ok=True)
     tours = make_partition([tour_name(i) for i in range(homes)], seed)[split]
-    generate_dataset(folder, homes, seed, width, overwrite=True, progress=progress, splits=(split,), style=style)
+    generate_dataset(folder, homes, seed, width, workers=RENDER_WORKERS, overwrite=True, progress=progress,
+                     splits=(split,), style=style)
     atomic_write_json(folder / BENCHMARK_MANIFEST, {**_manifest_key(seed, homes, width, split, style), "tours": tours})
     return tours
 

@@ -6,9 +6,10 @@
     graph-covis export RUN/best.pt --out graph_covis_pyg/weights/covispose_cpu.pt --data DIR
     graph-covis evaluate CKPT --data DIR [--val-groups N] [--seed S] [--json out.json]
     graph-covis soup RUN_A/best.pt RUN_B/best.pt [...] --out RUN --data DIR
-    graph-covis predict a.jpg b.jpg c.jpg [--checkpoint CKPT] [--method graphcovis|greedy|pgo]
-                        [--json out.json] [--plot out.png] [--camera-height M] [--device cpu|cuda]
-                        [--knn K]
+    graph-covis revalidate CKPT --data DIR
+    graph-covis predict a.jpg b.jpg c.jpg [--checkpoint CKPT] [--method graphcovis|greedy|pgo|matches|hybrid]
+                        [--manhattan auto|on|off] [--json out.json] [--plot out.png] [--camera-height M]
+                        [--device cpu|cuda] [--knn K] [--origins select|average]
     graph-covis --version
 
 ``python -m graph_covis_pyg`` is the same command. Bad arguments give argparse's usage and one

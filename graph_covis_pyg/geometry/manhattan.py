@@ -8,15 +8,16 @@ their models, used here for pose.
 
 Per panorama (:func:`manhattan_yaw`):
 
-1. Perspective views: 8 at pitch 0 and 4 at each of pitch ±40°, 90° field of view, each
-   ``W / 4`` pixels wide by default (the panorama's own pixel density, between 128 and 512).
+1. Perspective views: 8 at pitch 0 and 4 at each of pitch ±40°, 90° field of view, 512 pixels
+   wide by default (the pixel density of a 2048-wide panorama).
 2. OpenCV's line segment detector (LSD) on each view; every segment becomes the unit normal
    ``n [3]`` of its great circle in the panorama's frame (:mod:`.frames`: x, y on the floor,
    z up) and an angular length.
 3. Segments whose great circle stays away from the zenith (``|n_z| > sin 10°``) are taken as
    images of horizontal lines, with direction ``d = n × z``; vertical edges are dropped.
-4. The length-weighted peak of ``4 · angle(d)`` (a circular histogram, then a circular mean
-   around the peak), divided by 4: the dominant line direction ``alpha`` modulo 90°.
+4. The peak of ``4 · angle(d)`` weighted by length squared (a circular histogram, then a
+   circular mean around the peak), divided by 4: the dominant line direction ``alpha`` modulo
+   90°. Long segments (room edges) outweigh the many short ones of textures and furniture.
 
 The answer, :class:`ManhattanYaw`, is ``yaw = -alpha`` wrapped to ``[-45°, 45°)``: the
 panorama's yaw in a frame whose axes run along the walls, modulo 90°. For two panoramas of one
@@ -57,23 +58,28 @@ class ManhattanParams:
 
     Args:
         view_size: side of each perspective view in pixels; ``None``: ``W / 4`` of the panorama,
-            clipped to ``[128, 512]`` (default: ``None``).
+            clipped to ``[128, 512]`` (default: 512).
         fov_deg: field of view of each view (default: 90).
         views: ``(pitch_deg, count)`` rings of views, evenly spaced in azimuth
             (default: 8 at 0°, 4 at +40° and 4 at -40°).
         vertical_deg: a segment whose great circle passes within this angle of the zenith is
             taken as a vertical edge and dropped (default: 10).
-        min_length_deg: shortest segment kept, as an angle seen from the camera (default: 1).
+        min_length_deg: shortest segment kept, as an angle seen from the camera (default: 3).
         bins: bins of the circular histogram of ``4 · angle(d)`` (default: 360, i.e. 0.25° of
             line direction each).
         smooth_deg: Gaussian smoothing of that histogram, in line-direction degrees
             (default: 1).
         window_deg: half-width around the peak of the circular mean and of the confidence,
             in line-direction degrees (default: 5).
-        min_confidence: smallest share of horizontal line length within ``window_deg`` of the
-            peak for a Manhattan answer (default: 0.3, set on synthetic homes).
+        min_confidence: smallest share of the horizontal lines' weight within ``window_deg``
+            of the peak for a Manhattan answer (default: 0.5).
+        max_second_ratio: largest height of the second peak over the first for a Manhattan
+            answer (default: 0.5; chamfered rooms with many 45° walls exceed it).
         min_support_deg: smallest total angular length of horizontal segments for a Manhattan
-            answer (default: 90).
+            answer (default: 150).
+        length_power: each segment weighs its angular length to this power (default: 2).
+
+    The thresholds were set on synthetic homes of both render styles (docs/manhattan.md).
     """
 
     view_size: int | None = 512
@@ -350,34 +356,83 @@ def manhattan_yaw(image: np.ndarray, params: ManhattanParams = ManhattanParams()
 # ----------------------------------------------------------------------------
 # Snapping a group's yaws
 # ----------------------------------------------------------------------------
-def snap_yaws(yaws: np.ndarray, manhattan: Sequence[ManhattanYaw | None]) -> tuple[np.ndarray, np.ndarray]:
+def _mean_mod90(offsets: np.ndarray) -> float:
+    """Circular mean modulo 90° of angles ``offsets [K]`` (radians), in ``(-pi/4, pi/4]``."""
+    off4 = 4.0 * np.asarray(offsets, dtype=np.float64)
+    return math.atan2(float(np.sin(off4).sum()), float(np.cos(off4).sum())) / 4.0
+
+
+def snap_yaws(yaws: np.ndarray, manhattan: Sequence[ManhattanYaw | None], *, max_change_deg: float | None = None,
+              second_peak: bool = False, flagged_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Snap predicted yaws of one group to their Manhattan hypotheses.
 
     The group's frame (any: the origin's, the world's) has its walls at some angle ``theta``
-    modulo 90°; every Manhattan panorama ``i`` then has yaw ``manhattan[i].yaw + theta + k pi/2``.
-    ``theta`` is the length-free circular mean (modulo 90°) of ``yaws[i] - manhattan[i].yaw`` over
-    the Manhattan panoramas, and each of them takes its hypothesis nearest to its prediction.
+    modulo 90°; every Manhattan panorama ``i`` then has yaw ``manhattan[i].yaw + theta + k pi/2``,
+    and each snapped panorama takes its hypothesis nearest to its prediction.
+
+    With ``max_change_deg=None`` (the default) every candidate panorama is snapped and ``theta``
+    is the circular mean (modulo 90°) of ``yaws[i] - manhattan[i].yaw``. With a ``max_change_deg``
+    the lines and the prediction must agree: ``theta`` is the wall angle that the most panoramas
+    agree with (a yaw within ``max_change_deg`` of one of their hypotheses; ties: the smaller
+    total change), refined as the circular mean over them, and only those are snapped. A
+    panorama whose lines point elsewhere (a wrong peak, a room of its own) keeps its yaw.
 
     Args:
         yaws: ``[N]`` predicted yaws in the group's frame, radians.
-        manhattan: one :class:`ManhattanYaw` (or ``None``) per panorama; only those with
-            ``is_manhattan`` are snapped.
+        manhattan: one :class:`ManhattanYaw` (or ``None``) per panorama.
+        max_change_deg: largest change of a snapped yaw (degrees), or ``None``.
+        second_peak: a panorama's second line direction (``second_yaw``, e.g. of chamfered
+            walls) is a candidate too, where it agrees better.
+        flagged_only: only panoramas with ``is_manhattan`` are candidates; ``False``: every
+            panorama with a yaw.
 
     Returns:
         ``(snapped [N], mask [N] bool)``: the yaws (unchanged where not snapped) and which were
-        snapped. With no Manhattan panorama nothing changes.
+        snapped. With no candidate nothing changes.
     """
     yaws = np.asarray(yaws, dtype=np.float64)
     if yaws.ndim != 1 or len(yaws) != len(manhattan):
         raise ValueError(f"snap_yaws: expected {len(manhattan)} yaws [N], got shape {list(yaws.shape)}")
-    mask = np.array([m is not None and m.is_manhattan and math.isfinite(m.yaw) for m in manhattan], dtype=bool)
-    out = yaws.copy()
-    if not mask.any():
+    n = len(yaws)
+    cands: list[list[float]] = []
+    for m in manhattan:
+        ok = m is not None and math.isfinite(m.yaw) and (m.is_manhattan or not flagged_only)
+        cands.append(([m.yaw] + ([m.second_yaw] if second_peak and math.isfinite(m.second_yaw) else [])) if ok else [])
+    out, mask = yaws.copy(), np.zeros(n, dtype=bool)
+    if not any(cands):
         return out, mask
-    m_yaw = np.array([m.yaw if ok else 0.0 for m, ok in zip(manhattan, mask)])
-    off4 = 4.0 * (yaws[mask] - m_yaw[mask])
-    theta = math.atan2(float(np.sin(off4).sum()), float(np.cos(off4).sum())) / 4.0
-    base = m_yaw[mask] + theta
-    k = np.rint((yaws[mask] - base) / QUARTER)
-    out[mask] = wrap_angle(base + k * QUARTER)
+    wrap90 = lambda a: (a + QUARTER / 2.0) % QUARTER - QUARTER / 2.0  # noqa: E731
+
+    def choose(theta: float, tol: float) -> dict[int, float]:
+        """Each candidate panorama's best-agreeing line direction, where within ``tol``."""
+        out_: dict[int, float] = {}
+        for j, cs in enumerate(cands):
+            if cs:
+                r, c = min((abs(wrap90(yaws[j] - c - theta)), c) for c in cs)
+                if r <= tol:
+                    out_[j] = c
+        return out_
+
+    if max_change_deg is None:
+        chosen = {j: cs[0] for j, cs in enumerate(cands) if cs}
+    else:
+        tol = math.radians(max_change_deg)
+        best: tuple[tuple[int, float], float] | None = None
+        for i, cs in enumerate(cands):
+            for c in cs:
+                theta = wrap90(yaws[i] - c)
+                agree = choose(theta, tol)
+                score = (len(agree), -sum(abs(wrap90(yaws[j] - agree[j] - theta)) for j in agree))
+                if best is None or score > best[0]:
+                    best = (score, theta)
+        chosen = choose(best[1], tol) if best is not None else {}
+    if not chosen:
+        return out, mask
+    idx = np.array(sorted(chosen))
+    base_yaw = np.array([chosen[j] for j in idx])
+    theta = _mean_mod90(yaws[idx] - base_yaw)
+    base = base_yaw + theta
+    k = np.rint((yaws[idx] - base) / QUARTER)
+    out[idx] = wrap_angle(base + k * QUARTER)
+    mask[idx] = True
     return out, mask

@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, MutableMapping, Sequence
+from typing import TYPE_CHECKING, Iterable, MutableMapping, Sequence
 
 import numpy as np
 
@@ -27,12 +27,31 @@ from ..geometry.manhattan import ManhattanParams, ManhattanYaw, manhattan_yaw, s
 if TYPE_CHECKING:
     from ..inference import GroupPrediction
 
-__all__ = ["MANHATTAN_MODES", "MANHATTAN_WIDTH", "default_cache_dir", "manhattan_of_files", "snap_poses", "snap_prediction"]
+__all__ = ["MANHATTAN_MODES", "MANHATTAN_WIDTH", "SnapParams", "default_cache_dir", "manhattan_of_files", "snap_poses", "snap_prediction"]
 
-#: ``--manhattan`` choices: ``auto`` snaps the panoramas answered Manhattan (confidence, second
-#: peak and support past :class:`~graph_covis_pyg.geometry.manhattan.ManhattanParams`' thresholds,
-#: set on synthetic homes); ``on`` every panorama with a yaw; ``off`` none.
+#: ``--manhattan`` choices: ``auto`` snaps the panoramas whose line directions (main or second
+#: peak) agree with the method's yaw within :attr:`SnapParams.max_change_deg` under one wall angle
+#: for the group; ``on`` every panorama with a yaw, to the hypothesis nearest the method's yaw;
+#: ``off`` none.
 MANHATTAN_MODES = ("auto", "on", "off")
+
+
+@dataclasses.dataclass(frozen=True)
+class SnapParams:
+    """Settings of the ``auto`` snap (:func:`~graph_covis_pyg.geometry.manhattan.snap_yaws`).
+
+    Args:
+        max_change_deg: largest yaw change; a panorama whose lines disagree more with the
+            method's yaw keeps it (default: 20, set on synthetic homes, docs/manhattan.md).
+        second_peak: the second line direction (chamfered walls) is a candidate too (default: on).
+    """
+
+    max_change_deg: float = 20.0
+    second_peak: bool = True
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.max_change_deg <= 45.0:
+            raise ValueError(f"SnapParams.max_change_deg: expected (0, 45] degrees, got {self.max_change_deg}")
 #: Widest image the Manhattan yaw reads (pixels); wider files are downsized to it.
 MANHATTAN_WIDTH = 2048
 
@@ -100,19 +119,22 @@ def manhattan_of_files(paths: Sequence[str | os.PathLike], memo: MutableMapping[
 
         jobs = [(k, params) for k in todo]
         bar = dict(total=len(jobs), desc="Manhattan yaw", unit="pano", disable=not progress)
+
+        def keep(found: Iterable[ManhattanYaw]) -> None:  # each answer cached as it comes
+            for (key, entry), m in zip(todo.items(), tqdm(found, **bar)):
+                memo[key] = m
+                if entry is not None:
+                    entry.parent.mkdir(parents=True, exist_ok=True)
+                    atomic_write_json(entry, _to_json(m))
+
         if workers > 1 and len(jobs) > 1:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
             with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=mp.get_context("fork")) as pool:
-                found = list(tqdm(pool.map(_one_file, jobs, chunksize=4), **bar))
+                keep(pool.map(_one_file, jobs, chunksize=4))
         else:
-            found = [_one_file(j) for j in tqdm(jobs, **bar)]
-        for (key, entry), m in zip(todo.items(), found):
-            memo[key] = m
-            if entry is not None:
-                entry.parent.mkdir(parents=True, exist_ok=True)
-                atomic_write_json(entry, _to_json(m))
+            keep(map(_one_file, jobs))
     return [memo[k] for k in keys]
 
 
@@ -123,7 +145,7 @@ def default_cache_dir() -> Path:
 
 
 def snap_poses(poses: np.ndarray, manhattan: Sequence[ManhattanYaw | None], origin: int,
-               mode: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+               mode: str = "auto", params: SnapParams = SnapParams()) -> tuple[np.ndarray, np.ndarray]:
     """Poses ``[N, 3]`` (x m, y m, yaw rad) snapped to the Manhattan yaws, and the ``[N]`` mask of
     the snapped panoramas.
 
@@ -133,6 +155,7 @@ def snap_poses(poses: np.ndarray, manhattan: Sequence[ManhattanYaw | None], orig
         origin: the panorama whose frame ``poses`` are in; its position stays where it is, and
             the result is put back in its frame (its pose ``(0, 0, 0)``).
         mode: ``"auto"``, ``"on"`` or ``"off"`` (:data:`MANHATTAN_MODES`).
+        params: the ``auto`` snap's settings.
     """
     if mode not in MANHATTAN_MODES:
         raise ValueError(f"manhattan: expected one of {MANHATTAN_MODES}, got {mode!r}")
@@ -141,9 +164,10 @@ def snap_poses(poses: np.ndarray, manhattan: Sequence[ManhattanYaw | None], orig
     if mode == "off":
         return poses.copy(), np.zeros(n, dtype=bool)
     if mode == "on":
-        manhattan = [None if m is None or not np.isfinite(m.yaw) else dataclasses.replace(m, is_manhattan=True)
-                     for m in manhattan]
-    yaws, mask = snap_yaws(poses[:, 2], manhattan)
+        yaws, mask = snap_yaws(poses[:, 2], manhattan, flagged_only=False)
+    else:
+        yaws, mask = snap_yaws(poses[:, 2], manhattan, max_change_deg=params.max_change_deg,
+                               second_peak=params.second_peak, flagged_only=False)
     if mask.sum() < 2:
         return poses.copy(), np.zeros(n, dtype=bool)
     from .origin import in_origin_frame

@@ -10,6 +10,7 @@ from torch_geometric.loader import DataLoader
 
 from ..data.groups import GroupDataset
 from ..geometry.frames import vec4_to_pose, wrap_angle
+from ..losses import wrapped_angle_error
 from ..metrics import pose_errors
 from ..models.covispose import CoVisPose
 
@@ -38,11 +39,9 @@ def _dense_metrics(pred: dict[str, Tensor], covis: Tensor, corr: Tensor, boundar
     w = covis.shape[-1]
     logit = pred["covis_logit"][:, :w].float()
     acc = ((logit > 0).float() == covis).float().mean().item()
-    c = pred["corr"][:, :w].float()
-    ang = torch.atan2(c[..., 1], c[..., 0])
     mask = covis > 0.5
-    err = torch.remainder(ang - corr + math.pi, 2 * math.pi) - math.pi
-    corr_deg = torch.rad2deg(err.abs()[mask]).mean().item() if bool(mask.any()) else float("nan")
+    err = wrapped_angle_error(pred["corr"][:, :w].float(), corr)
+    corr_deg = torch.rad2deg(err[mask]).mean().item() if bool(mask.any()) else float("nan")
     b = pred["boundary"][:, :w].float()
     ok = torch.isfinite(boundary)
     bnd_deg = torch.rad2deg((b - boundary).abs()[ok]).mean().item()
