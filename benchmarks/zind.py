@@ -230,8 +230,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         "synthetic homes)")
     p.add_argument("--manhattan", choices=MANHATTAN_MODES, default="auto",
                    help="also run every method snapped to the panoramas' Manhattan yaws (rows <method> + Manhattan): "
-                        "auto (the default: the panoramas whose line segments pass the confidence thresholds), on "
-                        "(every panorama with a yaw), or off (no such rows); synthetic homes are read for it from a "
+                        "auto (the default: the panoramas whose line directions agree with the method's yaw within "
+                        "20 degrees), on (every panorama with a yaw), or off (no such rows); synthetic homes are read "
+                        "for it from a "
                         f"{MANHATTAN_RENDER_WIDTH} px render of the same panoramas")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = p.parse_args(argv)

@@ -189,8 +189,8 @@ def predict_files(
         camera_height: ``matches`` and ``hybrid``: camera height above the floor (metres) that
             turns matched floor points into baseline lengths (default: 1.5).
         manhattan: the Manhattan snap (:mod:`graph_covis_pyg.posegraph.snap`): ``"auto"`` (the
-            default) snaps the yaws of the panoramas whose line segments give a confident
-            Manhattan yaw and solves the positions again, ``"on"`` every panorama with a yaw,
+            default) snaps the yaws of the panoramas whose line directions agree with the
+            method's yaw and solves the positions again, ``"on"`` every panorama with a yaw,
             ``"off"`` none (the method's own poses).
 
     Returns:
@@ -311,7 +311,7 @@ def format_prediction(record: dict[str, Any]) -> str:
         snapped = [str(k) for k, f in enumerate(flags) if f and f["snapped"]]
         lines += ["", "Manhattan snap (yaw from line segments): "
                   + (f"yaws of {', '.join(snapped)} snapped, positions solved again" if snapped
-                     else "no yaw snapped (fewer than 2 panoramas with a confident Manhattan yaw)")]
+                     else "no yaw snapped (fewer than 2 panoramas whose lines agree with the method)")]
     info = record.get("matching")
     if info is not None:
         pairs = ", ".join(f"{i}-{j}" for i, j in info["match_factors"]) or "none"
@@ -358,9 +358,10 @@ def add_predict_parser(sub: Any) -> argparse.ArgumentParser:
                         "pose graph, no model) or hybrid (Graph-CoVis + feature matches); matches and hybrid need "
                         "the [matching] extra (default: graphcovis)")
     p.add_argument("--manhattan", default="auto", choices=("auto", "on", "off"),
-                   help="snap each panorama's yaw to its Manhattan yaw from line segments (the nearest of its 4 "
-                        "hypotheses) and solve the positions again: auto (the default: the panoramas whose lines "
-                        "give a confident yaw), on (every panorama with a yaw) or off (the method's own poses)")
+                   help="snap each panorama's yaw to its Manhattan yaw from line segments (one of its 4 "
+                        "hypotheses) and solve the positions again: auto (the default: the panoramas whose line "
+                        "directions agree with the method's yaw within 20 degrees), on (every panorama with a yaw, "
+                        "to the nearest hypothesis) or off (the method's own poses)")
     p.add_argument("--json", help="write the poses and co-visibility here")
     p.add_argument("--plot", help="write a top-down figure here (.png, .pdf, .svg, ...)")
     p.add_argument("--camera-height", type=_camera_height, default=DEFAULT_CAMERA_HEIGHT, metavar="M",

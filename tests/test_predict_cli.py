@@ -66,11 +66,11 @@ def test_predict_each_method_writes_json_and_plot(work):
         assert res.returncode == 0, (method, res.stderr)
         assert "Warning" not in res.stderr, res.stderr  # torch_geometric's import warning is filtered
         rec = json.loads((work / f"{method}.json").read_text())
-        # the default --manhattan auto: the snapped variant, with every panorama's flags (noise
-        # images have no confident Manhattan yaw, so none is snapped)
+        # the default --manhattan auto: the snapped variant, with every panorama's flags
         assert rec["method"] == method + "+manhattan"
-        assert all(p["manhattan"]["snapped"] is False for p in rec["poses"])
-        assert "no yaw snapped" in res.stdout
+        assert all(set(p["manhattan"]) == {"yaw_mod90_deg", "confidence", "is_manhattan", "snapped"}
+                   and isinstance(p["manhattan"]["snapped"], bool) for p in rec["poses"])
+        assert "Manhattan snap (yaw from line segments):" in res.stdout
         assert Path(rec["checkpoint"]) == (work / args[args.index("--checkpoint") + 1]).resolve()
         assert [p["image"] for p in rec["poses"]] == imgs
         o = rec["origin"]
@@ -420,11 +420,11 @@ def test_predict_matches_and_hybrid_write_json_and_plot(work, monkeypatch, capsy
         out = capsys.readouterr()
         assert code == 0, out.err
         rec = json.loads((work / f"{method}.json").read_text())
-        # the default --manhattan auto: the snapped variant, with every panorama's flags (noise
-        # images have no confident Manhattan yaw, so none is snapped)
+        # the default --manhattan auto: the snapped variant, with every panorama's flags
         assert rec["method"] == method + "+manhattan"
-        assert all(p["manhattan"]["snapped"] is False for p in rec["poses"])
-        assert "no yaw snapped" in out.out
+        assert all(set(p["manhattan"]) == {"yaw_mod90_deg", "confidence", "is_manhattan", "snapped"}
+                   and isinstance(p["manhattan"]["snapped"], bool) for p in rec["poses"])
+        assert "Manhattan snap (yaw from line segments):" in out.out
         assert (rec["checkpoint"] is None) == (method == "matches")
         assert [p["image"] for p in rec["poses"]] == imgs
         assert [rec["poses"][rec["origin"]][k] for k in ("x_m", "y_m", "yaw_deg")] == [0.0, 0.0, 0.0]

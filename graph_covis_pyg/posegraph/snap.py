@@ -1,16 +1,24 @@
 r"""The Manhattan snap: any method's poses with their yaws moved onto the panoramas' Manhattan yaws.
 
 Each panorama's line segments give its yaw modulo 90° (:mod:`graph_covis_pyg.geometry.manhattan`).
-Given a method's poses of a group, the snap (:func:`snap_poses`) moves every Manhattan panorama's
-yaw to the nearest of its four hypotheses (in the group's frame, whose walls' angle the group
-itself tells), then solves the positions again with the yaws fixed, from the method's own
-relative translations (robust least squares, :func:`~graph_covis_pyg.geometry.known_rotation.resolve_positions`).
-A panorama that is not Manhattan keeps its yaw; a group with fewer than two Manhattan panoramas is
-left as it is (one panorama alone says nothing about the others).
+Given a method's poses of a group, the snap (:func:`snap_poses`) moves panoramas' yaws onto their
+line hypotheses (in the group's frame, whose walls' angle the group itself tells), then solves the
+positions again with the yaws fixed, from the method's own relative translations (robust least
+squares, :func:`~graph_covis_pyg.geometry.known_rotation.resolve_positions`).
+
+- ``auto`` (the default): the wall angle that the most panoramas agree with, and only the
+  panoramas whose main or second line direction lies within :attr:`SnapParams.max_change_deg`
+  of the method's yaw under it; the others (lines on a wrong peak, too few lines, a method far
+  off) keep their yaw.
+- ``on``: every panorama with a yaw takes the hypothesis nearest the method's yaw.
+- ``off``: the method's poses.
+
+A group with fewer than two snapped panoramas is left as it is (one panorama alone says nothing
+about the others).
 
 :func:`manhattan_of_files` reads panoramas from their files at up to :data:`MANHATTAN_WIDTH`
 pixels wide (the yaw needs the image's detail: see docs/manhattan.md), with a memo shared by
-groups with common panoramas.
+groups with common panoramas and an optional cache on disk.
 """
 from __future__ import annotations
 
