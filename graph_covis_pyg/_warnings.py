@@ -6,9 +6,12 @@ before anything imports ``torch_geometric``; importing the package changes no wa
 """
 from __future__ import annotations
 
+import contextlib
+import sys
 import warnings
+from collections.abc import Iterator
 
-__all__ = ["UPSTREAM_WARNINGS", "quiet_upstream_warnings"]
+__all__ = ["UPSTREAM_WARNINGS", "quiet_upstream_warnings", "one_line_warnings"]
 
 #: ``(message regex, category, module regex)`` of each silenced warning. ``torch_geometric``
 #: scripts a few functions with ``torch.jit.script`` at import time, which torch >= 2.9 reports
@@ -27,3 +30,19 @@ def quiet_upstream_warnings() -> None:
     still shows). Idempotent."""
     for message, category, module in UPSTREAM_WARNINGS:
         warnings.filterwarnings("ignore", message=message, category=category, module=module)
+
+
+@contextlib.contextmanager
+def one_line_warnings(prog: str) -> Iterator[None]:
+    """Within the block, every warning shown is one stderr line, ``PROG: warning: MESSAGE``
+    (Python's default is two, with a file name and a source line users cannot act on)."""
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        text = " ".join(str(message).split())
+        print(f"{prog}: warning: {text}", file=file if file is not None else sys.stderr)
+
+    previous = warnings.showwarning
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = previous

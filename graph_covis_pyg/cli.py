@@ -21,11 +21,12 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import signal
 import sys
 from pathlib import Path
 
 from . import __version__
-from ._warnings import quiet_upstream_warnings
+from ._warnings import one_line_warnings, quiet_upstream_warnings
 from .cli_types import int_at_least, positive_int
 from .config import PRESETS
 from .errors import GraphCovisError, UsageError
@@ -486,12 +487,16 @@ def main(argv: list[str] | None = None) -> int:
         if check is not None:
             check(args)
         try:
-            return args.func(args)
+            with one_line_warnings(command):
+                return args.func(args)
         except (GraphCovisError, FileNotFoundError, FileExistsError) as exc:
             # Library messages (torch's unpickling errors) can span lines; the contract is one line.
             print(f"{command}: error: " + " ".join(str(exc).split()), file=sys.stderr)
             return 2
     except KeyboardInterrupt:
+        if argv is None:  # the process is the command: a second Ctrl-C (or one still pending in
+            # a library) must not kill it during shutdown; the exit code is 130, not death by SIGINT
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
         print(f"{command}: interrupted", file=sys.stderr)
         return 130
 

@@ -311,3 +311,25 @@ def test_synthetic_width_is_capped_up_front_with_a_reason_and_no_folder(tmp_path
     (line,) = capsys.readouterr().err.splitlines()
     assert f"<= {MAX_WIDTH}, got '100000' (rendering needs about" in line
     assert not (tmp_path / "o").exists()
+
+
+def test_warnings_of_a_command_are_one_line_each(monkeypatch, capsys):
+    """A warning while a command runs (e.g. a ZInD floor skipped for its null scale) is one
+    ``graph-covis COMMAND: warning: ...`` line, not Python's two with a file and source line."""
+    import warnings
+
+    from graph_covis_pyg import cli
+
+    def run(args):
+        warnings.warn("ZInD tour 000: floor floor_01 has no metric scale\n  (null); skipping that floor", UserWarning)
+        return 0
+
+    monkeypatch.setattr(cli, "_run_evaluate", run)
+    before = warnings.showwarning
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        assert cli.main(["evaluate", "x.pt", "--data", "d"]) == 0
+    err = capsys.readouterr().err
+    assert err.splitlines() == ["graph-covis evaluate: warning: ZInD tour 000: floor floor_01 has no metric scale "
+                                "(null); skipping that floor"]
+    assert warnings.showwarning is before  # restored after the command

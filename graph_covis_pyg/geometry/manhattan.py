@@ -41,6 +41,9 @@ __all__ = ["ManhattanParams", "ManhattanYaw", "LineSegments", "line_segments", "
            "require_cv2"]
 
 QUARTER = 0.5 * math.pi
+#: A second line direction this close (degrees) to 45° from the first is a chamfered wall's
+#: (:func:`snap_yaws`).
+CHAMFER_TOLERANCE_DEG = 5.0
 
 
 def require_cv2():
@@ -381,8 +384,10 @@ def snap_yaws(yaws: np.ndarray, manhattan: Sequence[ManhattanYaw | None], *, max
         yaws: ``[N]`` predicted yaws in the group's frame, radians.
         manhattan: one :class:`ManhattanYaw` (or ``None``) per panorama.
         max_change_deg: largest change of a snapped yaw (degrees), or ``None``.
-        second_peak: a panorama's second line direction (``second_yaw``, e.g. of chamfered
-            walls) is a candidate too, where it agrees better.
+        second_peak: a panorama's second line direction (``second_yaw``) is a candidate too,
+            where it agrees better, when it lies 45° from the first (within
+            :data:`CHAMFER_TOLERANCE_DEG`): chamfered walls, whose lines can outweigh the room's
+            axes in a panorama that faces them. Other second peaks (clutter, an odd wall) are not.
         flagged_only: only panoramas with ``is_manhattan`` are candidates; ``False``: every
             panorama with a yaw.
 
@@ -394,14 +399,17 @@ def snap_yaws(yaws: np.ndarray, manhattan: Sequence[ManhattanYaw | None], *, max
     if yaws.ndim != 1 or len(yaws) != len(manhattan):
         raise ValueError(f"snap_yaws: expected {len(manhattan)} yaws [N], got shape {list(yaws.shape)}")
     n = len(yaws)
+    wrap90 = lambda a: (a + QUARTER / 2.0) % QUARTER - QUARTER / 2.0  # noqa: E731
+    chamfer = math.radians(CHAMFER_TOLERANCE_DEG)
     cands: list[list[float]] = []
     for m in manhattan:
         ok = m is not None and math.isfinite(m.yaw) and (m.is_manhattan or not flagged_only)
-        cands.append(([m.yaw] + ([m.second_yaw] if second_peak and math.isfinite(m.second_yaw) else [])) if ok else [])
+        second = (second_peak and ok and math.isfinite(m.second_yaw)
+                  and abs(abs(wrap90(m.second_yaw - m.yaw)) - QUARTER / 2.0) <= chamfer)
+        cands.append(([m.yaw] + ([m.second_yaw] if second else [])) if ok else [])
     out, mask = yaws.copy(), np.zeros(n, dtype=bool)
     if not any(cands):
         return out, mask
-    wrap90 = lambda a: (a + QUARTER / 2.0) % QUARTER - QUARTER / 2.0  # noqa: E731
 
     def choose(theta: float, tol: float) -> dict[int, float]:
         """Each candidate panorama's best-agreeing line direction, where within ``tol``."""

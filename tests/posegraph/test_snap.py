@@ -1,6 +1,7 @@
 """The Manhattan snap of a method's poses (posegraph.snap) and its registry entries (methods)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -51,6 +52,11 @@ def test_snap_auto_keeps_the_yaws_its_lines_disagree_with_and_uses_the_second_pe
     assert np.abs(rel).max() < 1e-9                                    # the four exact, the second peak used
     # panorama 4 kept its yaw (up to the origin frame's small correction), not moved to a hypothesis
     assert abs(math.degrees(wrap_angle(snapped[4, 2] - pred[4, 2]))) < 1.0
+    # a second peak that is not 45° from the first (clutter, an odd wall) is no candidate
+    odd = list(manhattan)
+    odd[3] = dataclasses.replace(manhattan[3], yaw=float(chamfered.yaw + math.radians(35.0)))
+    _, mask = snap_poses(pred, odd, origin=0)
+    assert mask.tolist() == [True, True, True, False, False]
     params = SnapParams(max_change_deg=40.0, second_peak=False)        # wider, no second peak
     _, mask = snap_poses(pred, manhattan, origin=0, params=params)
     assert mask.tolist() == [True, True, True, False, True]
