@@ -352,7 +352,8 @@ def test_ctrl_c_during_a_command_is_one_line_and_exit_130(work):
     commands = [
         ["-m", "graph_covis_pyg", "predict", str(d / "p0.jpg"), str(d / "p1.jpg"), str(d / "p2.jpg"),
          "--checkpoint", work["g"]],
-        ["-m", "graph_covis_pyg", "evaluate", work["g"], "--data", work["data"], "--val-groups", "64"],
+        ["-m", "graph_covis_pyg", "predict", str(d / "p0.jpg"), str(d / "p1.jpg"), str(d / "p2.jpg"),
+         "--method", "pgo", "--checkpoint", work["c"]],
     ]
     for argv in commands:
         p = subprocess.Popen([sys.executable, *argv], cwd=REPO, env=_env(), stdout=subprocess.PIPE,

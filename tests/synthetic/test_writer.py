@@ -121,10 +121,10 @@ def test_interrupted_write_leaves_only_a_tmp_folder_the_reader_ignores(tmp_path,
     black = writer.encode_jpeg(np.zeros((4, 8, 3), np.uint8))
     jpegs = {p: black for floor in pano_ids(home) for space in floor for p in space}
 
-    def interrupted(src, dst):
+    def interrupted(src, dst):  # Ctrl-C just before the complete tour goes into place
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(writer.os, "replace", interrupted)
+    monkeypatch.setattr(writer, "replace_dir", interrupted)
     with pytest.raises(KeyboardInterrupt):
         write_tour(tmp_path, "0000", home, jpegs)
     assert [p.name for p in tmp_path.iterdir()] == [".tmp-0000"]

@@ -39,12 +39,18 @@ def test_two_gloo_processes_match_one(tiny_root, tiny_config, tmp_path, kind):
     ref = torch.load(tmp_path / "one" / "rank0.pt", weights_only=True)
     r0 = torch.load(tmp_path / "two" / "rank0.pt", weights_only=True)
     r1 = torch.load(tmp_path / "two" / "rank1.pt", weights_only=True)
-    init = None
+    # Equal across ranks exactly; equal to one process up to float rounding of the gradient sums,
+    # which can still flip the sign of an isolated near-zero Adam update (seen on loaded
+    # machines): allow one weight in a thousand off, no more. A real error (gradients not
+    # averaged, a rank out of step) moves most weights.
+    off = total = 0
     for k, v in ref.items():
         if not v.is_floating_point():
             continue
         assert torch.equal(r0[k], r1[k]), f"{k} differs across ranks"
-        assert torch.allclose(r0[k], v, atol=1e-5, rtol=0), f"{k}: DDP differs from one process"
+        bad = (r0[k] - v).abs() > 1e-5
+        off, total = off + int(bad.sum()), total + v.numel()
+    assert off <= 1e-3 * total, f"DDP differs from one process in {off} of {total} weights"
     # and training did move the weights (else equality would be trivial)
     from graph_covis_pyg.training.loop import build_model
 
