@@ -160,20 +160,26 @@ def validation_dataset(cfg: TrainConfig, data_root: str | os.PathLike, cache: Im
 
 def _split_dataset(cfg: TrainConfig, data_root: str | os.PathLike, split: str, sizes: Sequence[int],
                    make: Callable[[list], GroupDataset]) -> GroupDataset:
-    """``make(spaces of split)``, or :class:`DataRootError` saying what is empty and what to do."""
-    spaces = load_split_spaces(data_root, split)
+    """``make(spaces of split)``, or :class:`DataRootError` saying what is empty and what to do
+    (with the reader's warnings, e.g. floors skipped for a null scale, in the one line)."""
+    with warnings.catch_warnings(record=True) as caught:
+        spaces = load_split_spaces(data_root, split)
     usable = [s for s in spaces if len(s.panos) >= min(sizes)]
-    if not usable:
+    if usable:
+        for w in caught:  # shown as they would have been
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    else:
         tours = len({s.space_id.split("/")[0] for s in spaces})
         largest = max((len(s.panos) for s in spaces), default=0)
         what = ("no tour" if not spaces else
                 f"{tours} tour(s), {len(spaces)} space(s) of at most {largest} panorama(s)")
         flag = "--val-group-sizes" if split == "val" and cfg.kind == "graphcovis" else None
         hint = f", or validate on smaller groups ({flag} 2,3)" if flag and min(sizes) > 2 else ""
+        skipped = "; ".join(dict.fromkeys(str(w.message) for w in caught))
         raise DataRootError(
-            f"{data_root}: the {split} split has no space with at least {min(sizes)} panoramas ({what}); "
-            f"generate more homes (`python -m datasets.synthetic --homes N`, e.g. 20 or more) or move tours "
-            f"into \"{split}\" in its {PARTITION_FILE}{hint}")
+            f"{data_root}: the {split} split has no space with at least {min(sizes)} panoramas ({what}"
+            f"{'; ' + skipped if skipped else ''}); generate more homes (`python -m datasets.synthetic --homes N`, "
+            f"e.g. 20 or more) or move tours into \"{split}\" in its {PARTITION_FILE}{hint}")
     return make(usable)
 
 

@@ -364,3 +364,27 @@ def test_val_seed_fixes_the_validation_groups_across_training_seeds(tiny_root, t
     assert val["rot_err_mean_deg"] == pytest.approx(float(row["val_rot_err_mean_deg"]), abs=1e-4)
     other, _ = evaluate_checkpoint(run / "best.pt", tiny_root, seed=1)  # evaluate --seed replaces it
     assert other["rot_err_mean_deg"] != pytest.approx(val["rot_err_mean_deg"], abs=1e-4)
+
+
+def test_a_val_split_emptied_by_skipped_floors_says_why_in_its_one_error(tiny_root, tiny_config, tmp_path):
+    """Floors skipped for a null metric scale: the error that no val space is left names them
+    (one line, not a warning and then an error)."""
+    import json
+    import shutil
+    import warnings
+
+    from graph_covis_pyg.errors import DataRootError
+    from graph_covis_pyg.training.loop import validation_dataset
+
+    root = tmp_path / "data"
+    shutil.copytree(tiny_root, root)
+    for tour in json.loads((root / "zind_partition.json").read_text())["val"]:
+        path = root / tour / "zind_data.json"
+        data = json.loads(path.read_text())
+        data["scale_meters_per_coordinate"] = {k: None for k in data["scale_meters_per_coordinate"]}
+        path.write_text(json.dumps(data))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(DataRootError, match=r"no space with at least .*has no metric scale") as err:
+            validation_dataset(tiny_config("graphcovis"), root)
+    assert "\n" not in str(err.value) and not caught
