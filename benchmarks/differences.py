@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.records import METHOD_LABELS, METRIC_NAMES, METRICS, SNAPPED_METHODS, check_same_groups, group_key, size_name
+from graph_covis_pyg.methods import SNAPPED as _SNAPPED
 
 __all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_LEVEL", "MIN_BOOTSTRAP_HOMES", "Difference", "bootstrap_differences",
            "compare_runs", "format_differences", "snap_differences"]
@@ -169,9 +170,9 @@ def snap_differences(
     homes as in :func:`bootstrap_differences` (negative: the snap lowers the error)."""
     methods = check_same_groups(records)
     by = _by_size_and_method(records)
-    pairs = [(n, m, by[(n, m)], by[(n, m.removesuffix("+manhattan"))])
-             for n in sorted({r["size"] for r in records}) for m in methods
-             if m in SNAPPED_METHODS and m.removesuffix("+manhattan") in methods]
+    base = {m: _SNAPPED[m].base for m in methods if m in SNAPPED_METHODS}
+    pairs = [(n, m, by[(n, m)], by[(n, base[m])])
+             for n in sorted({r["size"] for r in records}) for m in base if base[m] in methods]
     return _paired_bootstrap(pairs, resamples, level, seed) if pairs else []
 
 

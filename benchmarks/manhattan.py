@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import sys
 import time
 from pathlib import Path
@@ -39,13 +38,12 @@ import numpy as np
 from benchmarks.zind_inputs import (DEFAULT_DATA_DIR, DEFAULT_HOMES, DEFAULT_SEED, STYLES, load_eval_spaces,
                                     prepare_synthetic)
 from graph_covis_pyg.cli_types import positive_int
-from graph_covis_pyg.geometry.manhattan import ManhattanParams
+from graph_covis_pyg.geometry.manhattan import ManhattanParams, mean_mod90, wrap_mod90
 from graph_covis_pyg.io import atomic_write_json
 from graph_covis_pyg.testing import zind_sample_root
 
 __all__ = ["pair_errors", "is_axis_aligned", "evaluate_spaces", "main"]
 
-QUARTER_DEG = 90.0
 #: Error bounds (degrees) of the reported shares.
 WITHIN = (1.0, 2.0, 5.0)
 
@@ -65,8 +63,7 @@ def pair_errors(manhattan: Sequence[Any], true_yaws: np.ndarray) -> tuple[np.nda
     yaw = np.array([m.yaw for m in manhattan], dtype=np.float64)
     ok = np.array([m.is_manhattan for m in manhattan], dtype=bool)
     i, j = np.triu_indices(len(yaw), k=1)
-    d = np.degrees((yaw[i] - yaw[j]) - (true_yaws[i] - true_yaws[j]))
-    err = np.abs((d + 0.5 * QUARTER_DEG) % QUARTER_DEG - 0.5 * QUARTER_DEG)
+    err = np.degrees(np.abs(wrap_mod90((yaw[i] - yaw[j]) - (true_yaws[i] - true_yaws[j]))))
     return np.where(np.isfinite(err), err, np.inf), ok[i] & ok[j]
 
 
@@ -75,22 +72,11 @@ def is_axis_aligned(walls: np.ndarray, tol_deg: float = 2.0) -> bool:
     axes (within ``tol_deg``; walls shorter than 0.2 m are ignored)."""
     edges = np.roll(walls, -1, axis=0) - walls
     length = np.linalg.norm(edges, axis=1)
-    a4 = 4.0 * np.arctan2(edges[:, 1], edges[:, 0])[length > 0.2]
-    if a4.size == 0:
+    angles = np.arctan2(edges[:, 1], edges[:, 0])[length > 0.2]
+    if angles.size == 0:
         return True
-    axis4 = math.atan2(float(np.sin(a4).sum()), float(np.cos(a4).sum()))
-    off = np.abs((a4 - axis4 + math.pi) % (2 * math.pi) - math.pi) / 4.0
+    off = np.abs(wrap_mod90(angles - mean_mod90(angles)))
     return bool(np.degrees(off).max() <= tol_deg)
-
-
-def _resized(path: Path, width: int) -> np.ndarray:
-    from PIL import Image
-
-    with Image.open(path) as im:
-        im = im.convert("RGB")
-        if im.width != width:
-            im = im.resize((width, width // 2), Image.BILINEAR)
-        return np.asarray(im)
 
 
 def evaluate_spaces(spaces: Sequence[Any], width: int, max_panos: int | None = None,
@@ -101,6 +87,7 @@ def evaluate_spaces(spaces: Sequence[Any], width: int, max_panos: int | None = N
     seconds per panorama."""
     from tqdm.auto import tqdm
 
+    from graph_covis_pyg.data.images import load_pano
     from graph_covis_pyg.geometry.manhattan import manhattan_yaw
 
     groups: dict[str, dict[str, list]] = {k: {"err": [], "flag": [], "panos": [], "seconds": []}
@@ -113,7 +100,7 @@ def evaluate_spaces(spaces: Sequence[Any], width: int, max_panos: int | None = N
         answers = []
         kind = "axis-aligned" if is_axis_aligned(space.walls) else "off-axis"
         for pano in space.panos:
-            img = _resized(pano.image_path, width)
+            img = load_pano(pano.image_path, width // 2)      # [3, H, 2H], as predict reads it
             t0 = time.perf_counter()
             answers.append(manhattan_yaw(img))
             groups[kind]["seconds"].append(time.perf_counter() - t0)
@@ -199,8 +186,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"python -m benchmarks.manhattan: error: --zind-root {root}: no such folder", file=sys.stderr)
         return 2
     if args.zind_root is not None or (root / "000").is_dir():
+        from graph_covis_pyg.data.images import check_pano_image
+
         spaces, _ = load_eval_spaces(root, min_panos=2)
-        native = min(_image_width(p.image_path) for s in spaces for p in s.panos)
+        native = min(check_pano_image(p.image_path)[0] for s in spaces for p in s.panos)
         for w in [w for w in args.widths if w <= native]:
             for kind, s in evaluate_spaces(spaces, w, progress=progress).items():
                 results.append({"data": f"real {root.name}", "width": w, "spaces": kind, **s})
@@ -222,13 +211,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  "results": results}, indent=1)
     print(f"\nwrote {args.out}")
     return 0
-
-
-def _image_width(path: Path) -> int:
-    from PIL import Image
-
-    with Image.open(path) as im:
-        return im.width
 
 
 if __name__ == "__main__":

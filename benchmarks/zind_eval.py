@@ -13,7 +13,7 @@ from benchmarks.records import Table, make_record
 from benchmarks.references import format_references
 from benchmarks.tables import format_matching_summary, format_tables
 from benchmarks.zind_inputs import log
-from graph_covis_pyg.methods import METHODS, SNAPPED, GroupRun
+from graph_covis_pyg.methods import MANHATTAN_SUFFIX, METHODS, GroupRun
 
 __all__ = ["SCORE_COLUMNS", "GroupResult", "evaluate", "results_markdown"]
 
@@ -73,7 +73,7 @@ def evaluate(
 
     methods = [m.name for m in METHODS.values() if matcher is not None or not m.needs_matches]
     if manhattan != "off":
-        methods = [name for m in methods for name in (m, SNAPPED[m + "+manhattan"].name)]
+        methods = [name for m in methods for name in (m, m + MANHATTAN_SUFFIX)]
     to_file = manhattan_file or (lambda p: p)
     manhattan_memo: dict[str, Any] = {}
     if manhattan != "off":
@@ -99,7 +99,7 @@ def evaluate(
         paths = [space.panos[p].image_path for p in spec.panos]
         run = GroupRun(data.img, models, paths=paths, camera_heights=heights,
                        matcher=matcher, edge_memo=edge_memo, origins=origins, columns=res.boundary.shape[1],
-                       manhattan="auto" if manhattan == "off" else manhattan,
+                       manhattan=manhattan,
                        manhattan_paths=[to_file(p) for p in paths], manhattan_memo=manhattan_memo)
         conn = group_connectivity(scores)
         for m in methods:

@@ -37,7 +37,7 @@ from typing import IO, Any
 from .errors import UsageError
 
 __all__ = ["check_output_path", "same_file", "json_safe", "file_sha256", "TMP_SUFFIX", "atomic_open", "atomic_write_bytes", "atomic_write_text", "atomic_write_json",
-           "default_file_mode", "cleanup_partials", "fsync_dir", "sync_tree", "replace_dir"]
+           "default_file_mode", "cleanup_partials", "fsync_dir", "sync_tree", "replace_dir", "user_cache_dir"]
 
 TMP_SUFFIX = ".tmp"
 
@@ -202,6 +202,13 @@ def file_sha256(path: str | os.PathLike) -> str:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+def user_cache_dir(name: str) -> Path:
+    """``$XDG_CACHE_HOME/graph-covis/NAME`` (default ``~/.cache/graph-covis/NAME``): where the
+    package keeps what it can compute again (features, Manhattan yaws)."""
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "graph-covis" / name
 
 
 def json_safe(value: Any) -> Any:

@@ -38,6 +38,7 @@ import numpy as np
 from .frames import pixels_from_bearings, wrap_angle
 
 __all__ = ["ManhattanParams", "ManhattanYaw", "LineSegments", "line_segments", "manhattan_yaw", "snap_yaws",
+           "mean_mod90", "wrap_mod90",
            "require_cv2"]
 
 QUARTER = 0.5 * math.pi
@@ -359,10 +360,15 @@ def manhattan_yaw(image: np.ndarray, params: ManhattanParams = ManhattanParams()
 # ----------------------------------------------------------------------------
 # Snapping a group's yaws
 # ----------------------------------------------------------------------------
-def _mean_mod90(offsets: np.ndarray) -> float:
-    """Circular mean modulo 90° of angles ``offsets [K]`` (radians), in ``(-pi/4, pi/4]``."""
-    off4 = 4.0 * np.asarray(offsets, dtype=np.float64)
-    return math.atan2(float(np.sin(off4).sum()), float(np.cos(off4).sum())) / 4.0
+def mean_mod90(angles: np.ndarray) -> float:
+    """Circular mean modulo 90° of ``angles [K]`` (radians), in ``(-pi/4, pi/4]``."""
+    a4 = 4.0 * np.asarray(angles, dtype=np.float64)
+    return math.atan2(float(np.sin(a4).sum()), float(np.cos(a4).sum())) / 4.0
+
+
+def wrap_mod90(angles: np.ndarray | float) -> np.ndarray | float:
+    """Angles (radians) modulo 90°, in ``[-pi/4, pi/4)``."""
+    return (angles + QUARTER / 2.0) % QUARTER - QUARTER / 2.0
 
 
 def snap_yaws(yaws: np.ndarray, manhattan: Sequence[ManhattanYaw | None], *, max_change_deg: float | None = None,
@@ -399,13 +405,12 @@ def snap_yaws(yaws: np.ndarray, manhattan: Sequence[ManhattanYaw | None], *, max
     if yaws.ndim != 1 or len(yaws) != len(manhattan):
         raise ValueError(f"snap_yaws: expected {len(manhattan)} yaws [N], got shape {list(yaws.shape)}")
     n = len(yaws)
-    wrap90 = lambda a: (a + QUARTER / 2.0) % QUARTER - QUARTER / 2.0  # noqa: E731
     chamfer = math.radians(CHAMFER_TOLERANCE_DEG)
     cands: list[list[float]] = []
     for m in manhattan:
         ok = m is not None and math.isfinite(m.yaw) and (m.is_manhattan or not flagged_only)
         second = (second_peak and ok and math.isfinite(m.second_yaw)
-                  and abs(abs(wrap90(m.second_yaw - m.yaw)) - QUARTER / 2.0) <= chamfer)
+                  and abs(abs(wrap_mod90(m.second_yaw - m.yaw)) - QUARTER / 2.0) <= chamfer)
         cands.append(([m.yaw] + ([m.second_yaw] if second else [])) if ok else [])
     out, mask = yaws.copy(), np.zeros(n, dtype=bool)
     if not any(cands):
@@ -416,7 +421,7 @@ def snap_yaws(yaws: np.ndarray, manhattan: Sequence[ManhattanYaw | None], *, max
         out_: dict[int, float] = {}
         for j, cs in enumerate(cands):
             if cs:
-                r, c = min((abs(wrap90(yaws[j] - c - theta)), c) for c in cs)
+                r, c = min((abs(wrap_mod90(yaws[j] - c - theta)), c) for c in cs)
                 if r <= tol:
                     out_[j] = c
         return out_
@@ -428,9 +433,9 @@ def snap_yaws(yaws: np.ndarray, manhattan: Sequence[ManhattanYaw | None], *, max
         best: tuple[tuple[int, float], float] | None = None
         for i, cs in enumerate(cands):
             for c in cs:
-                theta = wrap90(yaws[i] - c)
+                theta = wrap_mod90(yaws[i] - c)
                 agree = choose(theta, tol)
-                score = (len(agree), -sum(abs(wrap90(yaws[j] - agree[j] - theta)) for j in agree))
+                score = (len(agree), -sum(abs(wrap_mod90(yaws[j] - agree[j] - theta)) for j in agree))
                 if best is None or score > best[0]:
                     best = (score, theta)
         chosen = choose(best[1], tol) if best is not None else {}
@@ -438,7 +443,7 @@ def snap_yaws(yaws: np.ndarray, manhattan: Sequence[ManhattanYaw | None], *, max
         return out, mask
     idx = np.array(sorted(chosen))
     base_yaw = np.array([chosen[j] for j in idx])
-    theta = _mean_mod90(yaws[idx] - base_yaw)
+    theta = mean_mod90(yaws[idx] - base_yaw)
     base = base_yaw + theta
     k = np.rint((yaws[idx] - base) / QUARTER)
     out[idx] = wrap_angle(base + k * QUARTER)

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from ..geometry.frames import bearings_from_angles, bearings_from_pixels, pixels_from_bearings
-from ..io import atomic_write_bytes, file_sha256
+from ..io import atomic_write_bytes, file_sha256, user_cache_dir
 
 __all__ = ["EXTRA_HINT", "EXTRACTORS", "PROJECTIONS", "FeatureSettings", "PanoFeatures", "FeatureCache",
            "KeypointExtractor", "require_lightglue", "default_cache_dir", "CACHE_DIR_ENV"]
@@ -70,8 +70,7 @@ def default_cache_dir() -> Path:
     env = os.environ.get(CACHE_DIR_ENV)
     if env:
         return Path(env).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "graph-covis" / "matching"
+    return user_cache_dir("matching")
 
 
 @dataclass(frozen=True)

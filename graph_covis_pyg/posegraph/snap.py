@@ -60,6 +60,8 @@ class SnapParams:
     def __post_init__(self) -> None:
         if not 0.0 < self.max_change_deg <= 45.0:
             raise ValueError(f"SnapParams.max_change_deg: expected (0, 45] degrees, got {self.max_change_deg}")
+
+
 #: Widest image the Manhattan yaw reads (pixels); wider files are downsized to it.
 MANHATTAN_WIDTH = 2048
 
@@ -70,10 +72,6 @@ def _params_key(params: ManhattanParams) -> str:
 
     text = json.dumps(dataclasses.asdict(params), sort_keys=True) + f"w{MANHATTAN_WIDTH}"
     return hashlib.sha256(text.encode()).hexdigest()[:12]
-
-
-def _to_json(m: ManhattanYaw) -> dict:
-    return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in dataclasses.asdict(m).items()}
 
 
 def _from_json(d: dict) -> ManhattanYaw:
@@ -103,7 +101,9 @@ def manhattan_of_files(paths: Sequence[str | os.PathLike], memo: MutableMapping[
         workers: processes for the images not found in ``memo`` or ``cache_dir`` (default: 1).
         progress: a progress bar over the images detected.
     """
-    from ..io import atomic_write_json, file_sha256
+    import json
+
+    from ..io import atomic_write_json, file_sha256, json_safe
 
     keys = [str(Path(p).resolve()) for p in paths]
     memo = {} if memo is None else memo
@@ -114,8 +114,6 @@ def manhattan_of_files(paths: Sequence[str | os.PathLike], memo: MutableMapping[
             continue
         entry = None if cache is None else cache / f"{file_sha256(key)[:32]}-{_params_key(params)}.json"
         if entry is not None and entry.is_file():
-            import json
-
             try:
                 memo[key] = _from_json(json.loads(entry.read_text()))
                 continue
@@ -133,7 +131,7 @@ def manhattan_of_files(paths: Sequence[str | os.PathLike], memo: MutableMapping[
                 memo[key] = m
                 if entry is not None:
                     entry.parent.mkdir(parents=True, exist_ok=True)
-                    atomic_write_json(entry, _to_json(m))
+                    atomic_write_json(entry, json_safe(dataclasses.asdict(m)))
 
         if workers > 1 and len(jobs) > 1:
             import multiprocessing as mp
@@ -148,8 +146,9 @@ def manhattan_of_files(paths: Sequence[str | os.PathLike], memo: MutableMapping[
 
 def default_cache_dir() -> Path:
     """``$XDG_CACHE_HOME/graph-covis/manhattan`` (``~/.cache/graph-covis/manhattan``)."""
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "graph-covis" / "manhattan"
+    from ..io import user_cache_dir
+
+    return user_cache_dir("manhattan")
 
 
 def snap_poses(poses: np.ndarray, manhattan: Sequence[ManhattanYaw | None], origin: int,

@@ -19,7 +19,7 @@ ANGLE_CALLS = {"arctan2", "atan2", "arcsin", "asin", "arccos", "acos"}
 
 #: (file, enclosing function) -> why its angle is not one of the camera conventions.
 ALLOWED = {
-    ("benchmarks/manhattan.py", "is_axis_aligned"): "4x angle of floor-plan wall edges (no camera)",
+    ("benchmarks/manhattan.py", "is_axis_aligned"): "angle of floor-plan wall edges (no camera)",
     ("graph_covis_pyg/geometry/alignment.py", "align_se2"): "rotation angle of a 2-D point-set fit",
     ("graph_covis_pyg/geometry/alignment.py", "align_poses"): "rotation angle of a 2x2 rotation matrix",
     ("graph_covis_pyg/geometry/upright.py", "_depths"): "angle between two rays (|cross|, dot)",
@@ -27,7 +27,7 @@ ALLOWED = {
     ("graph_covis_pyg/geometry/upright.py", "UprightPose.phi"): "translation angle phi of the unit baseline",
     ("graph_covis_pyg/geometry/manhattan.py", "line_segments"): "angular length of a segment (|cross|, dot)",
     ("graph_covis_pyg/geometry/manhattan.py", "yaw_from_segments"): "4x angle of floor-plane line directions, circular mean",
-    ("graph_covis_pyg/geometry/manhattan.py", "_mean_mod90"): "circular mean of yaw offsets modulo 90 degrees",
+    ("graph_covis_pyg/geometry/manhattan.py", "mean_mod90"): "circular mean of yaw offsets modulo 90 degrees",
     ("graph_covis_pyg/inference.py", "average_hypotheses"): "circular mean of yaws (mean sin, mean cos)",
     ("graph_covis_pyg/losses.py", "wrapped_angle_error"): "angle of a predicted (cos, sin) vector",
     ("graph_covis_pyg/nn/pose.py", "vec4_to_pose"): "yaw of the model's (cos, sin) pose output",
