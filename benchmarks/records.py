@@ -31,7 +31,7 @@ __all__ = ["METHODS", "ALL_METHODS", "SNAPPED_METHODS", "METRIC_NAMES", "PAPER_M
 METHODS = tuple(_REGISTRY)
 #: Every method and, right after it, its Manhattan-snapped variant
 #: (:data:`graph_covis_pyg.methods.SNAPPED`, rows present only when the benchmark ran them).
-ALL_METHODS = tuple(name for base in _REGISTRY for name in (base, base + _SUFFIX))
+ALL_METHODS = tuple(name for base in _REGISTRY for name in (base, base + _SUFFIX) if name in _REGISTRY or name in _SNAPPED)
 #: The Manhattan-snapped methods.
 SNAPPED_METHODS = tuple(_SNAPPED)
 #: The methods of the paper (the rows with published numbers, :data:`benchmarks.paper_numbers.PAPER`).

@@ -38,6 +38,8 @@ from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
+
 from benchmarks.paper_numbers import PAPER, PAPER_SOURCE
 from benchmarks.records import (
     ALL_METHODS,
@@ -242,26 +244,45 @@ def matching_summary(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[str
     """Per group size (``"3"``, ...) and ``"all"``: how often feature matching contributed.
 
     Reads the ``matching_contributed`` field of the ``hybrid`` records (a match factor was added to
-    Graph-CoVis's poses) and the ``connected`` field of the ``matches`` records (panoramas that match
-    factors connect to the origin).
+    Graph-CoVis's poses), the ``connected`` field of the ``matches`` records (panoramas that match
+    factors connect to the origin) and, for the ``geometric`` records, what fixed each pose
+    (``rotation_cue``, ``position_cue``, ``scale_cue``) and the share of pairs whose relative
+    rotation error is within 2°.
 
     Returns:
         ``{size: {"groups", "hybrid_contributed", "hybrid_contributed_share",
-        "matches_fully_connected", "matches_fully_connected_share"}}``; empty without those records.
+        "matches_fully_connected", "matches_fully_connected_share"}}``, plus with ``geometric``
+        records ``"geometric_rotation"`` (cue -> share of panoramas), ``"geometric_position_matches"``
+        (share of panoramas placed by matches), ``"geometric_scale_floor"`` (share of groups whose
+        scale came from floor points) and ``"geometric_rre_within_2deg"`` (share of pairs); empty
+        without those records.
     """
     out: dict[str, dict[str, Any]] = {}
     hyb = [r for r in records if r["method"] == "hybrid"]
     mat = {group_key(r): r for r in records if r["method"] == "matches"}
-    if not hyb:
+    geo = [r for r in records if r["method"] == "geometric"]
+    sizes = sorted({r["size"] for r in (*hyb, *geo)})
+    if not sizes:
         return out
-    for key in [*sorted({r["size"] for r in hyb}), "all"]:
+    for key in [*sizes, "all"]:
         sel = [r for r in hyb if key == "all" or r["size"] == key]
         contributed = sum(bool(r.get("matching_contributed")) for r in sel)
         full = sum(all(mat[group_key(r)].get("connected", [])) for r in sel if group_key(r) in mat)
-        out[str(key)] = {"groups": len(sel), "hybrid_contributed": contributed,
-                         "hybrid_contributed_share": contributed / len(sel) if sel else 0.0,
-                         "matches_fully_connected": full,
-                         "matches_fully_connected_share": full / len(sel) if sel else 0.0}
+        row: dict[str, Any] = {"groups": len(sel), "hybrid_contributed": contributed,
+                               "hybrid_contributed_share": contributed / len(sel) if sel else 0.0,
+                               "matches_fully_connected": full,
+                               "matches_fully_connected_share": full / len(sel) if sel else 0.0}
+        gsel = [r for r in geo if key == "all" or r["size"] == key]
+        if gsel:
+            rot = [c for r in gsel for c in r.get("rotation_cue", [])]
+            pos = [c for r in gsel for c in r.get("position_cue", [])]
+            rre = np.concatenate([np.asarray(r.get("rre_deg", []), dtype=np.float64) for r in gsel])
+            row.update({"groups": len(sel) or len(gsel),
+                        "geometric_rotation": {c: rot.count(c) / len(rot) for c in sorted(set(rot))} if rot else {},
+                        "geometric_position_matches": pos.count("matches") / len(pos) if pos else 0.0,
+                        "geometric_scale_floor": sum(r.get("scale_cue") == "floor" for r in gsel) / len(gsel),
+                        "geometric_rre_within_2deg": float(np.mean(rre < 2.0)) if len(rre) else 0.0})
+        out[str(key)] = row
     return out
 
 
@@ -274,9 +295,19 @@ def format_matching_summary(summary: Mapping[str, Mapping[str, Any]], markdown: 
              f"{v['hybrid_contributed']} ({100 * v['hybrid_contributed_share']:.0f}%)",
              f"{v['matches_fully_connected']} ({100 * v['matches_fully_connected_share']:.0f}%)"]
             for k, v in summary.items()]
+    if any("geometric_rotation" in v for v in summary.values()):
+        head += ["Geometric: yaw by lines+matches / lines+model / other", "placed by matches", "scale from floor",
+                 "pairs RRE < 2°"]
+        for row, v in zip(body, summary.values()):
+            rot = v.get("geometric_rotation", {})
+            other = 1.0 - rot.get("lines+matches", 0.0) - rot.get("lines+model", 0.0)
+            row += [f"{100 * rot.get('lines+matches', 0.0):.0f}% / {100 * rot.get('lines+model', 0.0):.0f}% / "
+                    f"{100 * other:.0f}%", f"{100 * v.get('geometric_position_matches', 0.0):.0f}%",
+                    f"{100 * v.get('geometric_scale_floor', 0.0):.0f}%",
+                    f"{100 * v.get('geometric_rre_within_2deg', 0.0):.0f}%"]
     title = "Share of groups where feature matching contributed"
     if markdown:
-        return "\n".join([f"### {title}", "", "| " + " | ".join(head) + " |", "| --- | ---: | ---: | ---: |",
+        return "\n".join([f"### {title}", "", "| " + " | ".join(head) + " |", "| --- |" + " ---: |" * (len(head) - 1),
                           *("| " + " | ".join(r) + " |" for r in body)])
     widths = [max(len(h), *(len(r[i]) for r in body)) for i, h in enumerate(head)]
     return "\n".join([title, *("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths)))

@@ -13,7 +13,7 @@ from benchmarks.records import Table, make_record
 from benchmarks.references import format_references
 from benchmarks.tables import format_matching_summary, format_tables
 from benchmarks.zind_inputs import log
-from graph_covis_pyg.methods import MANHATTAN_SUFFIX, METHODS, GroupRun
+from graph_covis_pyg.methods import MANHATTAN_SUFFIX, METHODS, SNAPPED, GroupRun
 
 __all__ = ["SCORE_COLUMNS", "GroupResult", "evaluate", "results_markdown"]
 
@@ -73,7 +73,7 @@ def evaluate(
 
     methods = [m.name for m in METHODS.values() if matcher is not None or not m.needs_matches]
     if manhattan != "off":
-        methods = [name for m in methods for name in (m, m + MANHATTAN_SUFFIX)]
+        methods = [name for m in methods for name in (m, m + MANHATTAN_SUFFIX) if name in METHODS or name in SNAPPED]
     to_file = manhattan_file or (lambda p: p)
     manhattan_memo: dict[str, Any] = {}
     if manhattan != "off":
@@ -85,6 +85,7 @@ def evaluate(
     results: list[GroupResult] = []
     space_scores: dict[int, np.ndarray] = {}
     edge_memo: dict[tuple[str, str], Any] = {}
+    pair_memo: dict[Any, Any] = {}
     for k in tqdm(range(len(dataset)), desc="evaluating groups", unit="group", disable=not progress):
         spec = dataset.groups[k]
         data = dataset[k]
@@ -97,10 +98,10 @@ def evaluate(
         res = GroupResult(k, data.space_id, list(data.pano_id), scores, truth, data.boundary.numpy(),
                           float(np.mean(heights)))
         paths = [space.panos[p].image_path for p in spec.panos]
-        run = GroupRun(data.img, models, paths=paths, camera_heights=heights,
+        fine = [to_file(p) for p in paths]     # the finest copy of each image: lines and matches read it
+        run = GroupRun(data.img, models, paths=fine, camera_heights=heights,
                        matcher=matcher, edge_memo=edge_memo, origins=origins, columns=res.boundary.shape[1],
-                       manhattan=manhattan,
-                       manhattan_paths=[to_file(p) for p in paths], manhattan_memo=manhattan_memo)
+                       manhattan=manhattan, manhattan_memo=manhattan_memo, pair_memo=pair_memo)
         conn = group_connectivity(scores)
         for m in methods:
             pred = res.predictions[m] = run.run(m)

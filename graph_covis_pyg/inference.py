@@ -9,7 +9,7 @@ in the chosen origin's pano frame (:mod:`graph_covis_pyg.geometry.frames`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -347,3 +347,30 @@ def predict_hybrid(graphcovis: GroupPrediction, edges: Sequence[MatchEdge],
     poses, info = hybrid_pose_graph(graphcovis.poses, graphcovis.covis, graphcovis.origin, list(edges), params)
     return GroupPrediction(poses, graphcovis.origin, graphcovis.covis, graphcovis.boundary,
                            hypotheses=None, method="hybrid", matching=info)
+
+
+def predict_geometric(graphcovis: GroupPrediction, manhattan: Sequence[Any], matches: Mapping[tuple[int, int], Any],
+                      camera_heights: Sequence[float] | float, params: Any = None,
+                      method: str = "geometric", evidence: Sequence[Any] | None = None) -> GroupPrediction:
+    """The geometric solver (:func:`~graph_covis_pyg.posegraph.geometric.geometric_pose_graph`):
+    rotations from the panoramas' lines and matches, translations from matches under them, the
+    Graph-CoVis prediction where geometry says nothing; in Graph-CoVis's origin frame.
+
+    Args:
+        graphcovis: :func:`predict_group`'s prediction of the group (the fallback and weak prior).
+        manhattan: each panorama's :class:`~graph_covis_pyg.geometry.manhattan.ManhattanYaw` (or ``None``).
+        matches: ``{(i, j): PairMatches}`` of the matched pairs
+            (:func:`graph_covis_pyg.matching.edges.match_group_pairs`).
+        camera_heights: ``[N]`` or one camera height above the floor (metres).
+        params: :class:`~graph_covis_pyg.posegraph.geometric.GeometricParams` (default: the shipped ones).
+        method: the prediction's method name.
+        evidence: the pairs' precomputed evidence (default: measured here).
+    """
+    from .posegraph.geometric import DEFAULT_GEOMETRIC, geometric_pose_graph
+
+    poses, info = geometric_pose_graph(graphcovis.poses, graphcovis.covis, graphcovis.origin, list(manhattan), matches,
+                                       camera_heights, DEFAULT_GEOMETRIC if params is None else params,
+                                       evidence=evidence)
+    return GroupPrediction(poses, graphcovis.origin, graphcovis.covis, graphcovis.boundary, hypotheses=None,
+                           method=method, matching=info, manhattan=list(manhattan))
+

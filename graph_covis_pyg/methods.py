@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from torch import Tensor
 
     from .inference import GroupPrediction
-    from .matching.match import Matcher
+    from .matching.match import Matcher, PairMatches
     from .posegraph.matches import MatchGraphParams
     from .geometry.manhattan import ManhattanYaw
     from .posegraph.measurements import MatchEdge, PairPredictions
@@ -53,6 +53,8 @@ class Method:
         in_paper: whether the Graph-CoVis paper reports it (rows with published numbers).
         run: ``run(group_run) -> GroupPrediction``.
         base: for a ``+manhattan`` method, the method it snaps (else ``None``).
+        lines: whether the method reads the panoramas' Manhattan yaws itself (the geometric
+            solver; it has no snapped variant).
     """
 
     name: str
@@ -62,11 +64,12 @@ class Method:
     in_paper: bool
     run: Callable[["GroupRun"], "GroupPrediction"]
     base: str | None = None
+    lines: bool = False
 
     @property
     def needs_manhattan(self) -> bool:
         """Whether it reads the panoramas' Manhattan yaws (from the image files)."""
-        return self.base is not None
+        return self.base is not None or self.lines
 
 
 class GroupRun:
@@ -96,6 +99,9 @@ class GroupRun:
         manhattan_paths: the ``N`` files the Manhattan yaws are read from (default: ``paths``):
             a finer copy of the images where ``paths`` are small renders.
         manhattan_memo: a memo of Manhattan yaws by file, shared by groups with common panoramas.
+        pair_memo: a memo of feature matches by pair of files, shared by groups with common
+            panoramas (:func:`graph_covis_pyg.matching.edges.match_group_pairs`); the geometric
+            solver keeps each pair's evidence there too.
     """
 
     def __init__(
@@ -106,6 +112,7 @@ class GroupRun:
         knn: int | None = None, params: "MatchGraphParams | None" = None, columns: int = 256,
         manhattan: str = "auto", manhattan_paths: Sequence[str | os.PathLike] | None = None,
         manhattan_memo: MutableMapping[str, "ManhattanYaw"] | None = None,
+        pair_memo: MutableMapping[tuple[str, str], "PairMatches"] | None = None,
     ) -> None:
         if origins not in ORIGINS:
             raise ValueError(f"origins: expected one of {ORIGINS}, got {origins!r}")
@@ -124,6 +131,7 @@ class GroupRun:
         self.manhattan_mode = manhattan
         self.manhattan_paths = None if manhattan_paths is None else list(manhattan_paths)
         self.manhattan_memo = manhattan_memo
+        self.pair_memo = {} if pair_memo is None else pair_memo
         self._runs: dict[str, "GroupPrediction"] = {}
 
     @property
@@ -179,7 +187,16 @@ class GroupRun:
             raise ValueError("a method with feature matches needs a matcher and the group's image files")
         from .matching.edges import match_group_edges
 
-        return match_group_edges(self.matcher, self.paths, self.camera_heights, self.edge_memo)
+        return match_group_edges(self.matcher, self.paths, self.camera_heights, self.edge_memo, self.pair_memo)
+
+    @functools.cached_property
+    def pair_matches(self) -> "dict[tuple[int, int], PairMatches]":
+        """Feature matches of every pair ``i < j`` (:func:`graph_covis_pyg.matching.edges.match_group_pairs`)."""
+        if self.matcher is None or self.paths is None:
+            raise ValueError("a method with feature matches needs a matcher and the group's image files")
+        from .matching.edges import match_group_pairs
+
+        return match_group_pairs(self.matcher, self.paths, self.pair_memo)
 
     @functools.cached_property
     def manhattan(self) -> "list[ManhattanYaw]":
@@ -190,6 +207,29 @@ class GroupRun:
         from .posegraph.snap import manhattan_of_files
 
         return manhattan_of_files(files, self.manhattan_memo)
+
+    def pair_evidence(self, params: Any) -> list:
+        """The geometric solver's :class:`~graph_covis_pyg.posegraph.geometric.PairEvidence` of every
+        matched pair of panoramas with a Manhattan yaw, each pair of files measured once per
+        ``params`` (kept in ``pair_memo``)."""
+        import dataclasses as _dc
+        import math
+
+        import numpy as np
+
+        from .posegraph.geometric import pair_evidence
+
+        heights = np.broadcast_to(np.asarray(self.camera_heights, dtype=np.float64), (self.n,))
+        out = []
+        for (i, j), m in sorted(self.pair_matches.items()):
+            yi, yj = self.manhattan[i].yaw, self.manhattan[j].yaw
+            if not (math.isfinite(yi) and math.isfinite(yj)):
+                continue
+            key = ("evidence", str(self.paths[i]), str(self.paths[j]), float(heights[i]), float(heights[j]), params)
+            if key not in self.pair_memo:
+                self.pair_memo[key] = pair_evidence(m, yi, yj, heights[i], heights[j], params)
+            out.append(_dc.replace(self.pair_memo[key], i=i, j=j))
+        return out
 
     def run(self, name: str) -> "GroupPrediction":
         """The prediction of method ``name`` (:data:`METHODS` or :data:`SNAPPED`), computed once
@@ -224,6 +264,18 @@ def _hybrid(g: GroupRun) -> "GroupPrediction":
     return predict_hybrid(g.graphcovis, g.match_edges, params=g.params)
 
 
+def _geometric(params_name: str, name: str) -> Callable[[GroupRun], "GroupPrediction"]:
+    def run(g: GroupRun) -> "GroupPrediction":
+        from .inference import predict_geometric
+        from .posegraph import geometric
+
+        params = getattr(geometric, params_name)
+        return predict_geometric(g.graphcovis, g.manhattan, g.pair_matches, g.camera_heights, params=params,
+                                 method=name, evidence=g.pair_evidence(params))
+
+    return run
+
+
 #: The methods, in the tables' row order (the paper's, then those with feature matches).
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("greedy", "CoVisPose + Greedy", "covispose", False, True, _baseline("greedy")),
@@ -231,6 +283,8 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("graphcovis", "Graph-CoVis", "graphcovis", False, True, _graphcovis),
     Method("matches", "Matches + PGO", None, True, False, _matches),
     Method("hybrid", "Hybrid (Graph-CoVis + matches)", "graphcovis", True, False, _hybrid),
+    Method("geometric", "Geometric (lines + matches)", "graphcovis", True, False,
+           _geometric("DEFAULT_GEOMETRIC", "geometric"), lines=True),
 )}
 
 
@@ -249,7 +303,7 @@ def _snapped(base: Method) -> Method:
 
 
 #: Every method snapped to the panoramas' Manhattan yaws (:mod:`graph_covis_pyg.posegraph.snap`).
-SNAPPED: dict[str, Method] = {m.name: m for m in map(_snapped, list(METHODS.values()))}
+SNAPPED: dict[str, Method] = {m.name: m for m in map(_snapped, [m for m in METHODS.values() if not m.lines])}
 
 
 def method(name: str) -> Method:

@@ -174,8 +174,8 @@ def predict_files(
         images: ``N >= 2`` image paths (2:1 equirectangular, any size).
         checkpoint: a ``.pt`` file or a run folder with ``best.pt`` (default: the shipped ``cpu``
             checkpoint for ``method``, :func:`shipped_checkpoint`).
-        method: ``"graphcovis"``, ``"greedy"``, ``"pgo"``, ``"matches"`` or ``"hybrid"`` (default:
-            ``"graphcovis"``); the last two need the ``[matching]`` extra.
+        method: ``"graphcovis"``, ``"greedy"``, ``"pgo"``, ``"matches"``, ``"hybrid"`` or
+            ``"geometric"`` (default: ``"graphcovis"``); the last three need the ``[matching]`` extra.
         device: ``"cpu"`` or ``"cuda"`` (default: ``"cpu"``).
         knn: ``graphcovis`` only: messages between each panorama's ``knn`` most co-visible
             partners (:func:`~graph_covis_pyg.sparse.predict_group_sparse`, exact first-pass
@@ -186,12 +186,13 @@ def predict_files(
         origins: ``graphcovis`` on the complete graph only: ``"select"`` (the paper's origin
             selection, the default) or ``"average"`` (the ``N`` origin hypotheses averaged,
             :func:`~graph_covis_pyg.inference.average_hypotheses`).
-        camera_height: ``matches`` and ``hybrid``: camera height above the floor (metres) that
+        camera_height: ``matches``, ``hybrid`` and ``geometric``: camera height above the floor (metres) that
             turns matched floor points into baseline lengths (default: 1.5).
         manhattan: the Manhattan snap (:mod:`graph_covis_pyg.posegraph.snap`): ``"auto"`` (the
             default) snaps the yaws of the panoramas whose line directions agree with the
             method's yaw and solves the positions again, ``"on"`` every panorama with a yaw,
-            ``"off"`` none (the method's own poses).
+            ``"off"`` none (the method's own poses). ``geometric`` always reads the lines (its
+            rotations are Manhattan hypotheses) and ignores it.
 
     Returns:
         ``(prediction, checkpoint path)``; ``prediction.poses [N, 3]`` = ``origin_T_i``
@@ -233,7 +234,7 @@ def predict_files(
         models[spec.checkpoint] = model
     from .methods import run_method
 
-    name = method if manhattan == "off" else method + MANHATTAN_SUFFIX
+    name = method if (manhattan == "off" or spec.lines) else method + MANHATTAN_SUFFIX
     pred = run_method(name, imgs, models, paths=paths, camera_heights=camera_height,
                       matcher=_matcher(device) if spec.needs_matches else None, origins=origins, knn=knn,
                       manhattan=manhattan)
@@ -254,8 +255,12 @@ def prediction_to_dict(
     """The JSON record of a prediction: ``{method, checkpoint, origin, origin_image,
     poses: [{image, x_m, y_m, yaw_deg}], covis: [[...]]}`` (``covis`` is ``[N, N]`` in [0, 1]),
     plus ``message_edges: [[source, target], ...]`` for a k-NN prediction (``--knn``) and
-    ``matching`` for ``matches`` / ``hybrid`` (the pairs whose match factors were used,
-    ``matching_contributed``; ``connected`` for ``matches``). With the Manhattan snap (method
+    ``matching`` for ``matches`` / ``hybrid`` / ``geometric`` (the pairs whose match factors or
+    directions were used, ``matching_contributed``; ``connected`` for ``matches`` and
+    ``geometric``; ``scale_cue`` for ``geometric``, ``"floor"`` or ``"model"``). ``geometric``
+    poses carry ``cues: {rotation, position, yaw_mod90_deg}``, what fixed each pose
+    (:data:`~graph_covis_pyg.posegraph.geometric.ROTATION_CUES`,
+    :data:`~graph_covis_pyg.posegraph.geometric.POSITION_CUES`). With the Manhattan snap (method
     ``<name>+manhattan``) each pose carries ``manhattan: {yaw_mod90_deg, confidence,
     is_manhattan, snapped}`` (``yaw_mod90_deg`` ``null`` where no horizontal line was found).
     ``checkpoint`` is ``null`` for ``matches``."""
@@ -287,6 +292,14 @@ def prediction_to_dict(
                               "matching_contributed": bool(info.contributed)}
         if info.connected is not None:
             record["matching"]["connected"] = list(info.connected)
+        cues = getattr(info, "rotation", None)
+        if cues is not None:            # the geometric solver: what fixed each pose
+            record["matching"]["scale_cue"] = info.scale
+            answers = pred.manhattan or [None] * len(poses)
+            for pose, rot, pos, m in zip(poses, info.rotation, info.position, answers):
+                finite = m is not None and bool(np.isfinite(m.yaw))
+                pose["cues"] = {"rotation": rot, "position": pos,
+                                "yaw_mod90_deg": float(np.degrees(m.yaw)) if finite else None}
     return record
 
 
@@ -316,7 +329,12 @@ def format_prediction(record: dict[str, Any]) -> str:
     if info is not None:
         pairs = ", ".join(f"{i}-{j}" for i, j in info["match_factors"]) or "none"
         lines += ["", f"pairs with a match factor: {pairs}"]
-        if "connected" in info and not all(info["connected"]):
+        cues = [p.get("cues") for p in record["poses"]]
+        if any(c is not None for c in cues):
+            lines.append("what fixed each pose (rotation / position): "
+                         + ", ".join(f"{k}: {c['rotation']} / {c['position']}" for k, c in enumerate(cues) if c)
+                         + f"; metric scale from {'floor points' if info.get('scale_cue') == 'floor' else 'the model'}")
+        elif "connected" in info and not all(info["connected"]):
             lines.append("not connected to the origin by matches (placed at the origin): "
                          + ", ".join(str(k) for k, c in enumerate(info["connected"]) if not c))
     title = ("co-visibility (mean predicted, 0 to 1):" if record["method"].removesuffix(MANHATTAN_SUFFIX) != "matches"
@@ -355,8 +373,9 @@ def add_predict_parser(sub: Any) -> argparse.ArgumentParser:
                    f"(default: the shipped cpu checkpoint installed with the package, or ${CHECKPOINT_DIR_ENV})")
     p.add_argument("--method", default="graphcovis", choices=sorted(METHODS, key=lambda m: m != "graphcovis"),
                    help="graphcovis (Graph-CoVis checkpoint), CoVisPose + greedy / pgo, matches (feature matches + "
-                        "pose graph, no model) or hybrid (Graph-CoVis + feature matches); matches and hybrid need "
-                        "the [matching] extra (default: graphcovis)")
+                        "pose graph, no model), hybrid (Graph-CoVis + feature matches) or geometric (rotations from "
+                        "line segments and matches, translations from matches, Graph-CoVis where they say nothing); "
+                        "matches, hybrid and geometric need the [matching] extra (default: graphcovis)")
     p.add_argument("--manhattan", default="auto", choices=("auto", "on", "off"),
                    help="snap each panorama's yaw to its Manhattan yaw from line segments (one of its 4 "
                         "hypotheses) and solve the positions again: auto (the default: the panoramas whose line "

@@ -9,11 +9,13 @@ from graph_covis_pyg.weights import SHIPPED_CHECKPOINTS
 
 
 def test_every_method_names_what_it_needs():
-    assert list(METHODS) == ["greedy", "pgo", "graphcovis", "matches", "hybrid"]
+    assert list(METHODS) == ["greedy", "pgo", "graphcovis", "matches", "hybrid", "geometric"]
     for name, m in METHODS.items():
         assert isinstance(m, Method) and m.name == name and m.label
         assert m.checkpoint is None or m.checkpoint in SHIPPED_CHECKPOINTS
-    assert [m.name for m in METHODS.values() if m.needs_matches] == ["matches", "hybrid"]
+    assert [m.name for m in METHODS.values() if m.needs_matches] == ["matches", "hybrid", "geometric"]
+    # the geometric solver reads the lines itself: it has no snapped variant
+    assert METHODS["geometric"].needs_manhattan and "geometric" + MANHATTAN_SUFFIX not in SNAPPED
     assert [m.name for m in METHODS.values() if m.in_paper] == ["greedy", "pgo", "graphcovis"]
     assert METHODS["matches"].checkpoint is None
 
@@ -28,7 +30,8 @@ def test_the_command_line_and_the_tables_read_the_registry():
     assert tables.METHODS == tuple(METHODS)
     assert tables.METHOD_LABELS == {n: m.label for n, m in (*METHODS.items(), *SNAPPED.items())}
     # every method, then its Manhattan-snapped variant
-    assert tables.ALL_METHODS == tuple(n for b in METHODS for n in (b, SNAPPED[b + MANHATTAN_SUFFIX].name))
+    assert tables.ALL_METHODS == tuple(n for b in METHODS for n in (b, b + MANHATTAN_SUFFIX)
+                                       if n in METHODS or n in SNAPPED)
 
 
 def test_unknown_names_and_missing_inputs_are_refused():

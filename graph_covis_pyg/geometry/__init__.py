@@ -45,6 +45,7 @@ from .upright import (
     UprightPose,
     solve_upright_minimal,
     solve_upright_pose,
+    solve_direction_known_yaw,
     upright_scale_from_floor,
 )
 
@@ -95,5 +96,6 @@ __all__ = [
     "UprightPose",
     "solve_upright_minimal",
     "solve_upright_pose",
+    "solve_direction_known_yaw",
     "upright_scale_from_floor",
 ]

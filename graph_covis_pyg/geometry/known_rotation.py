@@ -17,7 +17,7 @@ from scipy.optimize import least_squares
 
 from .frames import rot2, se2_relative
 
-__all__ = ["positions_from_relative", "resolve_positions"]
+__all__ = ["positions_from_relative", "resolve_positions", "positions_from_directions"]
 
 
 def positions_from_relative(
@@ -94,3 +94,75 @@ def resolve_positions(poses: np.ndarray, new_yaws: np.ndarray, origin: int = 0,
     xy = positions_from_relative(new_yaws, rel, anchor=origin, anchor_xy=poses[origin, :2], init=poses[:, :2],
                                  huber_m=huber_m)
     return np.concatenate([xy, np.asarray(new_yaws, dtype=np.float64).reshape(n, 1)], axis=1)
+
+
+def positions_from_directions(
+    n: int,
+    directions: Mapping[tuple[int, int], tuple[np.ndarray, float]],
+    *,
+    anchor: int = 0,
+    kernel: float = 2.0,
+    iterations: int = 10,
+) -> np.ndarray:
+    r"""The shape ``[N, 2]`` of a group whose yaws are known, from baseline directions in the
+    group's frame (translation averaging), up to scale.
+
+    In the manner of least unsquared deviations, every direction pair ``(i, j)`` (a unit ``d_ij``
+    from ``i`` towards ``j``, angular sigma ``s_ij``) gets a length ``lambda_ij >= 1`` and the
+    rows ``(p_j - p_i - lambda_ij d_ij) / s_ij = 0``, solved by bounded linear least squares
+    (``scipy.optimize.lsq_linear``): the bound fixes the free scale (the shortest baselines about
+    1) and keeps every camera on the side of its direction, collinear groups included, so the
+    group cannot shrink to a point. Robust by iteratively reweighted least squares (Cauchy
+    weights of width ``kernel`` on each pair's whitened misfit, at most ``iterations`` rounds).
+
+    Args:
+        n: ``N``.
+        directions: ``{(i, j): (d [2] unit, sigma rad)}``.
+        anchor: the panorama at the origin; only the panoramas that directions connect to it are
+            solved, the others stay at the origin.
+        kernel: Cauchy width.
+        iterations: reweighting rounds.
+
+    Returns:
+        ``[N, 2]`` positions, arbitrary scale.
+    """
+    from scipy.optimize import lsq_linear
+
+    import networkx as nx
+
+    out = np.zeros((n, 2))
+    graph = nx.Graph(list(directions))
+    if anchor not in graph:
+        return out
+    comp = sorted(nx.node_connected_component(graph, anchor))
+    pairs = [p for p in directions if p[0] in comp and p[1] in comp]
+    free = [k for k in comp if k != anchor]
+    col = {k: 2 * c for c, k in enumerate(free)}
+    nx_ = 2 * len(free)
+    dd = np.array([np.asarray(directions[p][0], dtype=np.float64) / np.linalg.norm(directions[p][0]) for p in pairs])
+    ds = np.array([max(float(directions[p][1]), 1e-4) for p in pairs])
+    a_mat = np.zeros((2 * len(pairs), nx_ + len(pairs)))
+    for k, (i, j) in enumerate(pairs):
+        for axis in range(2):
+            r = a_mat[2 * k + axis]
+            if j != anchor:
+                r[col[j] + axis] = 1.0 / ds[k]
+            if i != anchor:
+                r[col[i] + axis] = -1.0 / ds[k]
+            r[nx_ + k] = -dd[k, axis] / ds[k]
+    b_vec = np.zeros(len(a_mat))
+    bounds = (np.concatenate([np.full(nx_, -np.inf), np.ones(len(pairs))]), np.full(nx_ + len(pairs), np.inf))
+    owner = np.repeat(np.arange(len(pairs)), 2)
+    weights = np.ones(len(pairs))
+    for _ in range(iterations):     # iteratively reweighted: Cauchy weights of each pair's misfit
+        x = lsq_linear(a_mat * weights[owner, None], b_vec, bounds=bounds).x
+        misfit = np.sqrt(np.bincount(owner, (a_mat @ x) ** 2, minlength=len(pairs)))
+        new = 1.0 / np.sqrt(1.0 + (misfit / kernel) ** 2)
+        if np.allclose(new, weights, atol=1e-4):
+            break
+        weights = new
+    idx = {k: c for c, k in enumerate(comp)}
+    p = np.zeros((len(comp), 2))
+    p[[idx[k] for k in free]] = x[:nx_].reshape(-1, 2)
+    out[comp] = p
+    return out

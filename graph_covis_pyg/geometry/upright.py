@@ -43,6 +43,9 @@ __all__ = [
     "refine_upright",
     "solve_upright_pose",
     "upright_scale_from_floor",
+    "floor_scale_candidates",
+    "lowest_cluster",
+    "solve_direction_known_yaw",
 ]
 
 # Below this norm a bearing (or a cross product of unit vectors) counts as zero.
@@ -470,47 +473,22 @@ def _floor_scales(
     return log_s, b_i, b_j, sin_par
 
 
-def upright_scale_from_floor(
+def floor_scale_candidates(
     f_i: np.ndarray,
     f_j: np.ndarray,
     pose: UprightPose,
     camera_height_i: float,
     camera_height_j: float | None = None,
     *,
-    min_points: int = 5,
     tolerance: float = 0.05,
     bearing_sigma: float | None = None,
     min_parallax_deg: float = 2.0,
     min_depression_deg: float = 5.0,
-) -> float | None:
-    """Metric baseline length ``s`` (metres) of ``pose`` from matched floor points.
-
-    The inlier matches are triangulated in the floor plane from their azimuths with a unit
-    baseline (so a height difference between the cameras does not bias it), which gives each
-    point's horizontal distances ``d_i, d_j`` and, with its depression angles, its height below
-    each camera in baseline units ``b_i = d_i tan(dep_i)``, ``b_j`` likewise. Points below
-    both cameras whose two heights agree (``b_i / b_j`` within ``2 * tolerance`` of
-    ``h_i / h_j`` in log) each imply a scale ``(b_i h_i + b_j h_j) / (b_i^2 + b_j^2)``, whose
-    standard deviation is propagated from ``bearing_sigma``; points more uncertain than
-    ``tolerance / 2`` (far, near the horizon or near the baseline) are dropped. Points above
-    the floor imply larger scales, so the floor is the lowest cluster of implied scales
-    (``tolerance`` wide in log, at least ``min_points`` points), and ``s`` is its median.
-
-    Args:
-        f_i, f_j: ``[M, 3]`` bearings of the matches that gave ``pose``.
-        pose: :class:`UprightPose` from :func:`solve_upright_pose` (its inliers are used).
-        camera_height_i: height of camera ``i`` above the floor (metres).
-        camera_height_j: height of camera ``j`` (metres; default: ``camera_height_i``).
-        min_points: fewest floor points accepted.
-        tolerance: relative width of the floor cluster (log scale).
-        bearing_sigma: angular noise of a bearing (radians; default: ``pose.residual_rms``).
-        min_parallax_deg: points whose horizontal rays meet at a smaller angle are skipped.
-        min_depression_deg: points closer to the horizon (in either view) are skipped.
-
-    Returns:
-        ``s`` (metres; ``pose.i_T_j(s)`` is the metric pose), or ``None`` with too few floor
-        points.
-    """
+) -> np.ndarray:
+    """Log baseline lengths ``[K]`` (log metres) implied by the inliers of ``pose`` that may be
+    floor points, each assuming its point lies on the floor (see :func:`upright_scale_from_floor`,
+    whose arguments these are): below both cameras, heights that agree within ``2 * tolerance``
+    in log, uncertainty below ``tolerance / 2``. Unsorted; empty when none passes."""
     f_i = _bearings("f_i", f_i)
     f_j = _bearings("f_j", f_j, len(f_i))
     if pose.inliers.shape != (len(f_i),):
@@ -544,9 +522,18 @@ def upright_scale_from_floor(
             var += ((_floor_scales(*moved, phi, h_i, h_j)[0] - log_s) / step) ** 2
     with np.errstate(invalid="ignore"):
         ok &= sigma * np.sqrt(var) <= 0.5 * tolerance
-    if ok.sum() < min_points:
+    return log_s[ok]
+
+
+def lowest_cluster(log_values: np.ndarray, tolerance: float = 0.05, min_points: int = 5) -> float | None:
+    """The median of the lowest cluster of ``log_values`` (``tolerance`` wide, at least
+    ``min_points`` values), moved to its own median; ``None`` when no cluster is that large.
+
+    Points above the floor imply larger scales than floor points (:func:`floor_scale_candidates`),
+    so the floor is the lowest cluster."""
+    ls = np.sort(np.asarray(log_values, dtype=np.float64))
+    if len(ls) < min_points:
         return None
-    ls = np.sort(log_s[ok])
     counts = np.searchsorted(ls, ls + tolerance, side="right") - np.arange(len(ls))
     start = np.flatnonzero(counts >= min_points)
     if len(start) == 0:
@@ -561,4 +548,171 @@ def upright_scale_from_floor(
         if new == centre:
             break
         centre = new
-    return float(math.exp(centre))
+    return centre
+
+
+def upright_scale_from_floor(
+    f_i: np.ndarray,
+    f_j: np.ndarray,
+    pose: UprightPose,
+    camera_height_i: float,
+    camera_height_j: float | None = None,
+    *,
+    min_points: int = 5,
+    tolerance: float = 0.05,
+    bearing_sigma: float | None = None,
+    min_parallax_deg: float = 2.0,
+    min_depression_deg: float = 5.0,
+) -> float | None:
+    """Metric baseline length ``s`` (metres) of ``pose`` from matched floor points.
+
+    The inlier matches are triangulated in the floor plane from their azimuths with a unit
+    baseline (so a height difference between the cameras does not bias it), which gives each
+    point's horizontal distances ``d_i, d_j`` and, with its depression angles, its height below
+    each camera in baseline units ``b_i = d_i tan(dep_i)``, ``b_j`` likewise. Points below
+    both cameras whose two heights agree (``b_i / b_j`` within ``2 * tolerance`` of
+    ``h_i / h_j`` in log) each imply a scale ``(b_i h_i + b_j h_j) / (b_i^2 + b_j^2)``, whose
+    standard deviation is propagated from ``bearing_sigma``; points more uncertain than
+    ``tolerance / 2`` (far, near the horizon or near the baseline) are dropped
+    (:func:`floor_scale_candidates`). Points above the floor imply larger scales, so the floor
+    is the lowest cluster of implied scales (``tolerance`` wide in log, at least ``min_points``
+    points, :func:`lowest_cluster`), and ``s`` is its median.
+
+    Args:
+        f_i, f_j: ``[M, 3]`` bearings of the matches that gave ``pose``.
+        pose: :class:`UprightPose` from :func:`solve_upright_pose` (its inliers are used).
+        camera_height_i: height of camera ``i`` above the floor (metres).
+        camera_height_j: height of camera ``j`` (metres; default: ``camera_height_i``).
+        min_points: fewest floor points accepted.
+        tolerance: relative width of the floor cluster (log scale).
+        bearing_sigma: angular noise of a bearing (radians; default: ``pose.residual_rms``).
+        min_parallax_deg: points whose horizontal rays meet at a smaller angle are skipped.
+        min_depression_deg: points closer to the horizon (in either view) are skipped.
+
+    Returns:
+        ``s`` (metres; ``pose.i_T_j(s)`` is the metric pose), or ``None`` with too few floor
+        points.
+    """
+    log_s = floor_scale_candidates(f_i, f_j, pose, camera_height_i, camera_height_j, tolerance=tolerance,
+                                   bearing_sigma=bearing_sigma, min_parallax_deg=min_parallax_deg,
+                                   min_depression_deg=min_depression_deg)
+    centre = lowest_cluster(log_s, tolerance, min_points)
+    return None if centre is None else float(math.exp(centre))
+
+
+# ----------------------------------------------------------------------------
+# Known rotation
+# ----------------------------------------------------------------------------
+def solve_direction_known_yaw(
+    f_i: np.ndarray,
+    f_j: np.ndarray,
+    yaw: float,
+    threshold_deg: float = 1.0,
+    min_inliers: int = 5,
+    confidence: float = 0.999,
+    max_iterations: int = 200,
+    rng: np.random.Generator | int | None = None,
+) -> UprightPose | None:
+    """Baseline direction of two upright panoramas whose relative ``yaw`` is known.
+
+    With the rotation fixed, the epipolar constraint ``f_i · (t × Rz(yaw) f_j) = 0`` leaves one
+    degree of freedom, the angle ``phi`` of ``t``, so one match is a minimal sample: ``t`` is
+    horizontal and normal to ``f_i × Rz(yaw) f_j``, its sign the one that puts the point in front
+    of both cameras. LO-RANSAC (:func:`~.robust.ransac`, MSAC score) over that solver, inliers as
+    in :func:`solve_upright_pose` (angular epipolar error below ``threshold_deg``, in front of
+    both cameras or at infinity), then least squares on ``phi`` alone.
+
+    Args:
+        f_i, f_j: ``[M, 3]`` bearings of ``M`` matches in cameras ``i`` and ``j``.
+        yaw: the yaw of ``i_T_j`` (radians), e.g. one of the Manhattan hypotheses.
+        threshold_deg: inlier threshold on the angular epipolar error (degrees).
+        min_inliers: fewer inliers than this gives ``None``.
+        confidence, max_iterations: RANSAC's confidence and bound on the samples.
+        rng: seed or generator of the sampling (``None``: seed 0).
+
+    Returns:
+        :class:`UprightPose` with ``yaw`` as given and ``yaw_std = 0`` (its ``inliers`` feed
+        :func:`upright_scale_from_floor`), or ``None`` with fewer than ``min_inliers`` inliers,
+        a pure rotation (at least 80% of the inliers explained by the rotation alone) or an
+        undetermined fit.
+    """
+    from scipy.optimize import least_squares
+
+    f_i = _bearings("f_i", f_i)
+    f_j = _bearings("f_j", f_j, len(f_i))
+    if not (math.isfinite(threshold_deg) and threshold_deg > 0):
+        raise ValueError(f"threshold_deg must be positive and finite, got {threshold_deg!r}")
+    if min_inliers < 2:
+        raise ValueError(f"min_inliers must be >= 2, got {min_inliers!r}")
+    yaw = float(yaw)
+    m = len(f_i)
+    f_i, ok_i = _normalise(f_i)
+    f_j, ok_j = _normalise(f_j)
+    valid = np.flatnonzero(ok_i & ok_j)
+    if len(valid) < min_inliers:
+        return None
+    a, b = f_i[valid], _rotate_z(yaw, f_j[valid])
+    b_own = f_j[valid]
+    th = math.radians(threshold_deg)
+    normals = np.cross(a, b)                                   # [M, 3]; t . n = 0
+
+    def residuals(phi: float) -> np.ndarray:
+        r = np.abs(_residuals_jac(yaw, phi, a, b_own, jacobian=False)[0])
+        lam_i, lam_j, angle = _depths(yaw, phi, a, b_own)
+        front = ((lam_i > 0) & (lam_j > 0)) | (angle < th)
+        return np.where(front & np.isfinite(r), r, np.inf)
+
+    def solve(idx: np.ndarray) -> list[float]:
+        nx_, ny_ = normals[idx[0], 0], normals[idx[0], 1]
+        if math.hypot(nx_, ny_) < 1e-9:
+            return []
+        phi = math.atan2(nx_, -ny_)
+        lam = np.concatenate(_depths(yaw, phi, a[idx], b_own[idx])[:2])
+        if not np.all(np.isfinite(lam)):
+            return []
+        return [phi] if np.all(lam > 0) else [float(wrap_angle(phi + math.pi))] if np.all(lam < 0) else []
+
+    def fit(phi: float, inl: np.ndarray) -> tuple[float, float]:
+        fa, fb = a[inl], b_own[inl]
+
+        def fun(x: np.ndarray) -> np.ndarray:
+            return np.nan_to_num(_residuals_jac(yaw, x[0], fa, fb, jacobian=False)[0])
+
+        def jac(x: np.ndarray) -> np.ndarray:
+            return _residuals_jac(yaw, x[0], fa, fb, jacobian=True)[1][:, 1:]
+
+        x = least_squares(fun, np.array([phi]), jac=jac, method="lm", xtol=1e-12, ftol=1e-12).x
+        r, J = _residuals_jac(yaw, x[0], fa, fb, jacobian=True)
+        r, h = np.nan_to_num(r), float(J[:, 1] @ J[:, 1])
+        var = float(r @ r) / max(len(r) - 1, 1) / h if h > 1e-12 else math.inf
+        return float(wrap_angle(x[0])), var
+
+    def refine(phi: float, inl: np.ndarray) -> float | None:
+        return fit(phi, inl)[0] if inl.sum() >= 2 else None
+
+    seed = 0 if rng is None else rng
+    result = ransac(len(valid), 1, solve, residuals, th, refine=refine, multi=True, confidence=confidence,
+                    max_iterations=max_iterations, seed=seed)
+    if result is None or result.num_inliers < min_inliers:
+        return None
+    phi, inl = float(result.model), result.inliers
+    for _ in range(3):
+        phi, var = fit(phi, inl)
+        new = residuals(phi) < th
+        if new.sum() < min_inliers:
+            return None
+        if np.array_equal(new, inl):
+            break
+        inl = new
+    else:
+        phi, var = fit(phi, inl)
+    if not math.isfinite(var):
+        return None
+    if (_depths(yaw, phi, a, b_own)[2] < th).sum() >= 0.8 * inl.sum():
+        return None
+    inliers = np.zeros(m, dtype=bool)
+    inliers[valid[inl]] = True
+    r = residuals(phi)[inl]
+    return UprightPose(yaw=float(wrap_angle(yaw)), direction=np.array([math.cos(phi), math.sin(phi)]), inliers=inliers,
+                       yaw_std=0.0, direction_std=float(math.sqrt(var)), residual_rms=float(np.sqrt(np.mean(r * r))),
+                       iterations=result.iterations)

@@ -22,7 +22,7 @@ from .match import PairMatches
 if TYPE_CHECKING:
     from .match import Matcher
 
-__all__ = ["SOLVER_THRESHOLD_DEG", "SOLVER_MIN_INLIERS", "pair_edge", "match_edges", "match_group_edges"]
+__all__ = ["SOLVER_THRESHOLD_DEG", "SOLVER_MIN_INLIERS", "pair_edge", "match_edges", "match_group_pairs", "match_group_edges"]
 
 #: Inlier threshold of the solver on the angular epipolar error (degrees).
 SOLVER_THRESHOLD_DEG = 1.0
@@ -85,21 +85,53 @@ def _heights(camera_heights: Sequence[float] | float, n: int) -> list[float]:
     return heights
 
 
+def match_group_pairs(matcher: "Matcher", images: Sequence[str | os.PathLike],
+                      memo: MutableMapping[tuple[str, str], PairMatches] | None = None) -> dict[tuple[int, int], PairMatches]:
+    """LightGlue matches of every pair ``i < j`` of a group of image files, indices in group order.
+
+    Each pair is matched in one fixed order, that of the two file names, so that its matches do
+    not depend on the order the files are given in; ``memo`` keeps each pair of files' matches for
+    the other groups that share it (a benchmark's groups share their panoramas).
+
+    Args:
+        matcher: the :class:`~graph_covis_pyg.matching.match.Matcher` (features cached per image).
+        images: ``N`` image files.
+        memo: ``{(file a, file b): PairMatches}`` with ``a <= b``, read and filled (default: none).
+
+    Returns:
+        ``{(i, j): PairMatches}``, ``i < j``, bearings of ``i`` first.
+    """
+    memo = {} if memo is None else memo
+    names = [str(p) for p in images]
+    out = {}
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            a, b = names[i], names[j]
+            key = (a, b) if a <= b else (b, a)
+            if key not in memo:
+                memo[key] = matcher.match(matcher.features(key[0]), matcher.features(key[1]), 0, 1)
+            m = memo[key]
+            out[(i, j)] = m.swapped(i, j) if a > b else dataclasses.replace(m, i=i, j=j)
+    return out
+
+
 def match_group_edges(matcher: "Matcher", images: Sequence[str | os.PathLike], camera_heights: Sequence[float] | float,
-                      memo: MutableMapping[tuple[str, str], MatchEdge | None] | None = None) -> list[MatchEdge]:
+                      memo: MutableMapping[tuple[str, str], MatchEdge | None] | None = None,
+                      pair_memo: MutableMapping[tuple[str, str], PairMatches] | None = None) -> list[MatchEdge]:
     """:class:`MatchEdge` of every pair ``i < j`` of a group of image files that gives a pose,
     indices in group order.
 
-    Each pair is matched (:meth:`Matcher.match`, features cached per image) and solved
-    (:func:`pair_edge`) in one fixed order, that of the two file names, so that a pair's edge does
-    not depend on the order the files are given in; ``memo`` keeps each pair of files' edge (or
-    ``None``) for the other groups that share it (a benchmark's groups share their panoramas).
+    Each pair is matched (:func:`match_group_pairs`) and solved (:func:`pair_edge`) in one fixed
+    order, that of the two file names, so that a pair's edge does not depend on the order the
+    files are given in; ``memo`` keeps each pair of files' edge (or ``None``) and ``pair_memo``
+    its matches for the other groups that share it.
 
     Args:
         matcher: the :class:`~graph_covis_pyg.matching.match.Matcher`.
         images: ``N`` image files.
         camera_heights: ``[N]`` metres, or one height for all panoramas.
         memo: ``{(file a, file b): edge or None}`` with ``a <= b``, read and filled (default: none).
+        pair_memo: :func:`match_group_pairs`' memo (default: none).
     """
     heights = _heights(camera_heights, len(images))
     memo = {} if memo is None else memo
@@ -111,8 +143,8 @@ def match_group_edges(matcher: "Matcher", images: Sequence[str | os.PathLike], c
             key = (a, b) if a <= b else (b, a)
             if key not in memo:
                 ia, ib = (i, j) if a <= b else (j, i)
-                fa, fb = matcher.features(key[0]), matcher.features(key[1])
-                memo[key] = pair_edge(matcher.match(fa, fb, 0, 1), heights[ia], heights[ib])
+                m = match_group_pairs(matcher, list(key), pair_memo)[(0, 1)]
+                memo[key] = pair_edge(m, heights[ia], heights[ib])
             e = memo[key]
             if e is not None:
                 out.append(dataclasses.replace(e if a <= b else e.reversed(), i=i, j=j))

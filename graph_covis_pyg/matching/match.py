@@ -44,6 +44,12 @@ class PairMatches:
     def __len__(self) -> int:
         return int(self.scores.shape[0])
 
+    def swapped(self, i: int | None = None, j: int | None = None) -> "PairMatches":
+        """The same matches seen from the other panorama (``j``'s bearings first), with indices
+        ``i, j`` (default: the two swapped)."""
+        return PairMatches(self.j if i is None else i, self.i if j is None else j, self.bearings_j, self.bearings_i,
+                           self.scores, self.uv_j, self.uv_i)
+
 
 class Matcher:
     """Feature extraction and LightGlue matching with one set of settings.

@@ -421,7 +421,7 @@ def test_reference_table_is_apart_from_the_method_tables(records):
 def test_matching_rows_tabulate_after_the_paper_methods_and_are_counted() -> None:
     from benchmarks.tables import METHODS as ALL, MATCHING_METHODS, format_matching_summary, matching_summary
 
-    assert ALL[:3] == METHODS and set(ALL[3:]) == set(MATCHING_METHODS) == {"matches", "hybrid"}
+    assert ALL[:3] == METHODS and set(ALL[3:]) == set(MATCHING_METHODS) == {"matches", "hybrid", "geometric"}
     recs = []
     for k, (n, contributed, connected) in enumerate([(3, True, [True] * 3), (3, False, [True, False, True]),
                                                      (4, True, [True, True, False, False])]):
@@ -440,3 +440,12 @@ def test_matching_rows_tabulate_after_the_paper_methods_and_are_counted() -> Non
     assert s["all"]["hybrid_contributed"] == 2 and s["all"]["groups"] == 3
     assert "2 (67%)" in format_matching_summary(s) and format_matching_summary({}) == ""
     assert matching_summary([r for r in recs if r["method"] not in MATCHING_METHODS]) == {}
+    # the geometric records: what fixed each pose, counted per size
+    geo = [dict(r, rotation_cue=["lines+matches"] * (r["size"] - 1) + ["model"], position_cue=["matches"] * r["size"],
+                scale_cue="floor" if r["group"] == 0 else "model", rre_deg=[0.5, 3.0, 1.0][: r["size"]])
+           for r in recs if r["method"] == "geometric"]
+    g = matching_summary(geo)
+    assert g["3"]["geometric_rotation"] == {"lines+matches": 2 / 3, "model": 1 / 3}
+    assert g["3"]["geometric_scale_floor"] == 0.5 and g["4"]["geometric_scale_floor"] == 0.0
+    assert g["3"]["geometric_rre_within_2deg"] == 2 / 3 and g["all"]["geometric_position_matches"] == 1.0
+    assert "67% / 0% / 33%" in format_matching_summary(g)

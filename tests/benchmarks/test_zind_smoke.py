@@ -436,7 +436,7 @@ def test_real_sample_tour_with_matching(tiny_checkpoints, tmp_path, capsys, monk
     printed = capsys.readouterr().out
     res = json.loads((out / "results.json").read_text())
     assert {r["method"] for r in res["records"]} == set(ALL_METHODS)
-    assert len(res["records"]) == len(ALL_METHODS) * len(res["groups"]) == 10 * len(res["groups"])
+    assert len(res["records"]) == len(ALL_METHODS) * len(res["groups"]) == 11 * len(res["groups"])
     for label in (METHOD_LABELS["matches"], METHOD_LABELS["hybrid"], "Share of groups where feature matching"):
         assert label in printed and label in (out / "results.md").read_text()
     hybrid = [r for r in res["records"] if r["method"] == "hybrid"]

@@ -24,7 +24,7 @@ from graph_covis_pyg.geometry.upright import (
     upright_residuals,
     upright_scale_from_floor,
 )
-from graph_covis_pyg.geometry.upright import _residuals_jac
+from graph_covis_pyg.geometry.upright import _residuals_jac, solve_direction_known_yaw
 
 WORLD_T_I = np.array([1.0, 2.0, 0.4])
 WORLD_T_J = np.array([2.6, 1.1, -1.9])
@@ -246,3 +246,38 @@ def test_floor_scale_with_different_camera_heights() -> None:
     pose = UprightPose(yaw, np.array([math.cos(phi), math.sin(phi)]), np.ones(len(f_i), bool), 0.0, 0.0, 0.0)
     s = upright_scale_from_floor(f_i, f_j, pose, 1.45, 1.6)
     assert s is not None and abs(s / np.linalg.norm(i_T_j[:2]) - 1) < 0.02
+
+
+def test_direction_known_yaw_recovers_the_baseline_from_half_outliers() -> None:
+    yaw, phi, _ = truth()
+    f_i, f_j, _ = matches(400, outlier_ratio=0.5, noise_deg=0.2, seed=4)
+    pose = solve_direction_known_yaw(f_i, f_j, yaw)
+    assert pose is not None and pose.yaw == pytest.approx(yaw) and pose.yaw_std == 0.0
+    assert angle_deg(pose.phi, phi) < 0.3
+    assert 150 < pose.num_inliers <= 230 and 0 < pose.direction_std < math.radians(0.1)
+    # The floor-point length works on its inliers as on the free solver's.
+    rng = np.random.default_rng(8)
+    g_i, g_j, _ = floor_and_wall_scene(rng, 1.5, 1.5, 0.2)
+    found = solve_direction_known_yaw(g_i, g_j, yaw)
+    s = upright_scale_from_floor(g_i, g_j, found, 1.5)
+    assert s is not None and abs(s / float(np.linalg.norm(truth()[2][:2])) - 1) < 0.02
+
+
+def test_direction_known_yaw_counts_fewer_inliers_under_a_wrong_hypothesis() -> None:
+    yaw, _, _ = truth()
+    f_i, f_j, _ = matches(400, outlier_ratio=0.3, noise_deg=0.2, seed=5)
+    counts = []
+    for k in range(4):
+        pose = solve_direction_known_yaw(f_i, f_j, yaw + k * math.pi / 2)
+        counts.append(0 if pose is None else pose.num_inliers)
+    assert counts[0] > 250 and max(counts[1:]) < 0.25 * counts[0]
+
+
+def test_direction_known_yaw_degenerate_inputs() -> None:
+    yaw, _, _ = truth()
+    f_i, f_j, _ = matches(4, outlier_ratio=0.0, seed=6)
+    assert solve_direction_known_yaw(f_i, f_j, yaw) is None            # fewer than min_inliers
+    f = matches(100, outlier_ratio=0.0, seed=7)[0]
+    assert solve_direction_known_yaw(f, f, 0.0) is None                 # a pure rotation: no baseline
+    with pytest.raises(ValueError, match="threshold_deg"):
+        solve_direction_known_yaw(f, f, 0.0, threshold_deg=0.0)

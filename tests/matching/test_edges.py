@@ -1,10 +1,28 @@
 """match_group_edges: one fixed order per pair of files, and a memo shared by groups."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from graph_covis_pyg.matching import edges as edges_mod
 from graph_covis_pyg.posegraph import MatchEdge
+
+
+@dataclass
+class FakeMatches:
+    """Stands for PairMatches: the two file names it was matched from, in order."""
+
+    i: int
+    j: int
+    a: str
+    b: str
+
+    def __iter__(self):
+        return iter((self.a, self.b))
+
+    def swapped(self, i, j):
+        return FakeMatches(i, j, self.b, self.a)
 
 
 class CountingMatcher:
@@ -18,7 +36,7 @@ class CountingMatcher:
 
     def match(self, fa, fb, i, j):
         self.matched.append((fa, fb))
-        return (fa, fb)
+        return FakeMatches(i, j, fa, fb)
 
 
 def _fake_pair_edge(m, hi, hj, *args, **kw):
@@ -55,3 +73,14 @@ def test_a_pair_without_a_pose_gives_no_edge_and_is_remembered(monkeypatch):
     assert memo[("a.jpg", "none")] is None
     edges_mod.match_group_edges(matcher, ["none", "a.jpg"], 1.5, memo)
     assert len(matcher.matched) == 3
+
+
+def test_group_pairs_are_matched_once_in_file_order():
+    matcher, memo = CountingMatcher(), {}
+    out = edges_mod.match_group_pairs(matcher, ["b.jpg", "a.jpg", "c.jpg"], memo)
+    assert sorted(out) == [(0, 1), (0, 2), (1, 2)]
+    assert (out[(0, 1)].i, out[(0, 1)].j) == (0, 1) and tuple(out[(0, 1)]) == ("b.jpg", "a.jpg")  # seen from b
+    assert matcher.matched == [("a.jpg", "b.jpg"), ("b.jpg", "c.jpg"), ("a.jpg", "c.jpg")]
+    edges_mod.match_group_pairs(matcher, ["c.jpg", "a.jpg"], memo)
+    assert len(matcher.matched) == 3                          # the memo answers
+

@@ -89,10 +89,10 @@ def test_snap_prediction_names_the_method_and_flags_the_panoramas() -> None:
     assert pred.snapped is None and pred.method == "pgo"                # the input is not changed
 
 
-def test_every_method_has_a_snapped_entry() -> None:
+def test_every_method_without_lines_has_a_snapped_entry() -> None:
     from graph_covis_pyg.methods import MANHATTAN_SUFFIX, METHODS, SNAPPED, method
 
-    assert set(SNAPPED) == {name + MANHATTAN_SUFFIX for name in METHODS}
+    assert set(SNAPPED) == {name + MANHATTAN_SUFFIX for name, m in METHODS.items() if not m.lines}
     snapped = method("graphcovis+manhattan")
     assert snapped.base == "graphcovis" and snapped.needs_manhattan and snapped.checkpoint == "graphcovis"
     assert not method("graphcovis").needs_manhattan

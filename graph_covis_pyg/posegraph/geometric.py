@@ -1,0 +1,447 @@
+r"""A geometric group solver: rotations from the panoramas' lines and matches, translations from
+matches under those rotations, the learned model only where geometry says nothing.
+
+Each panorama's line segments give its yaw modulo 90° (:mod:`graph_covis_pyg.geometry.manhattan`),
+so the group's rotations are a discrete choice: panorama ``i`` has yaw ``m_i + c_i pi/2`` in a
+frame along the walls, and pair ``(i, j)`` one of four relative yaws. With the yaw fixed, one
+match fixes a pair's baseline direction (:func:`~graph_covis_pyg.geometry.upright.solve_direction_known_yaw`),
+so the matches of a pair say how well each of its four hypotheses explains them (its inliers).
+
+:func:`pair_evidence` measures every matched pair under its four hypotheses (inliers, direction,
+floor-point length). :func:`choose_rotations` picks the combination ``c`` of the group that
+explains the most inliers, with the learned model's relative yaws as a weak prior (exhaustive for
+up to :attr:`GeometricParams.exhaustive_max` panoramas with a yaw, local search beyond).
+:func:`geometric_pose_graph` then solves the positions in a GTSAM ``Pose2`` graph whose rotations
+are held tight: a factor per pair with a direction (its length from floor points, or the model's
+with a wide sigma), the model's relative translations as weak factors on every pair (the fallback
+where no match reaches, and the scale where no floor point does), robust kernels. Panoramas with
+no Manhattan yaw keep the model's yaw.
+
+What decided each panorama's pose is reported per panorama (:class:`GeometricInfo`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
+
+import numpy as np
+
+from ..geometry.frames import rot2, se2_compose, se2_inverse, wrap_angle
+from ..geometry.known_rotation import positions_from_directions
+from .origin import check_origin, in_origin_frame
+
+if TYPE_CHECKING:
+    from ..geometry.manhattan import ManhattanYaw
+    from ..matching.match import PairMatches
+
+__all__ = ["GeometricParams", "DEFAULT_GEOMETRIC", "HYBRID_GEOMETRIC", "PairEvidence", "GeometricInfo",
+           "pair_evidence", "choose_rotations", "geometric_pose_graph", "ROTATION_CUES", "POSITION_CUES"]
+
+QUARTER = 0.5 * math.pi
+#: What fixed a panorama's yaw: ``"lines+matches"`` (its lines, and a pair's inliers chose the
+#: hypothesis by a margin), ``"lines+model"`` (its lines, the hypothesis the learned model's
+#: relative yaws chose), ``"matches"`` (no Manhattan yaw: the yaw of a matched pair's free
+#: solution) or ``"model"`` (no Manhattan yaw and no match: the model's yaw).
+ROTATION_CUES = ("lines+matches", "lines+model", "matches", "model")
+#: What fixed a panorama's position: ``"matches"`` (a pair direction from matches reaches it) or
+#: ``"model"`` (only the learned model's relative translations do).
+POSITION_CUES = ("matches", "model")
+
+
+@dataclass(frozen=True)
+class GeometricParams:
+    """Settings of the geometric solver.
+
+    Attributes:
+        threshold_deg: inlier threshold of a direction under a known yaw (angular epipolar
+            error, degrees).
+        min_inliers: fewest inliers for a pair's direction to enter the pose graph.
+        min_margin: a pair's inliers decide its hypothesis when the chosen one beats the
+            runner-up by at least this many.
+        prior_weight: inliers' worth of the learned model's relative yaw: a hypothesis of pair
+            ``(i, j)`` gains ``prior_weight * covis_ij * cos(hypothesis - model)``.
+        exhaustive_max: groups of up to this many panoramas with a yaw are searched
+            exhaustively (``4 ** (n - 1)`` combinations); larger ones by local search.
+        yaw_sigma_deg: how tightly the chosen rotations are held (degrees).
+        free_yaw_sigma_deg: the same for a panorama with no Manhattan yaw (the model's yaw).
+        min_direction_sigma_deg: floor on a direction's sigma across the baseline (degrees).
+        floor_tolerance, floor_min_points: relative width and fewest points of the floor cluster
+            of a pair's floor-point length, and of the group's pooled scale
+            (:func:`~graph_covis_pyg.geometry.upright.lowest_cluster`).
+        length_rel_sigma, length_sigma_m: sigma of a floor-point length: this share of it plus
+            this many metres.
+        unknown_length_rel_sigma: sigma of the length of a pair with a direction but no floor
+            point, as a share of the model's length (at least ``model_sigma_m``).
+        model_sigma_m: sigma (m) of the model's relative translation of a pair of co-visibility 1
+            (``model_sigma_m / max(covis, min_covis)`` otherwise).
+        min_covis: see ``model_sigma_m``.
+        kernel: Cauchy kernel width (whitened units) of every factor.
+    """
+
+    threshold_deg: float = 1.0
+    min_inliers: int = 10
+    min_margin: int = 3
+    prior_weight: float = 3.0
+    exhaustive_max: int = 6
+    yaw_sigma_deg: float = 0.1
+    free_yaw_sigma_deg: float = 20.0
+    min_direction_sigma_deg: float = 1.0
+    floor_tolerance: float = 0.1
+    floor_min_points: int = 5
+    length_rel_sigma: float = 0.1
+    length_sigma_m: float = 0.05
+    unknown_length_rel_sigma: float = 1.0
+    model_sigma_m: float = 1.0
+    min_covis: float = 0.1
+    kernel: float = 2.0
+
+    def replace(self, **changes: Any) -> "GeometricParams":
+        """A copy with ``changes`` (:func:`dataclasses.replace`)."""
+        return dataclasses.replace(self, **changes)
+
+
+#: The geometric method's settings (the learned model a weak prior).
+DEFAULT_GEOMETRIC = GeometricParams()
+#: The Hybrid's: the same solver, the learned model's poses weighted as the Graph-CoVis prior of
+#: the match pose graph (:attr:`~graph_covis_pyg.posegraph.MatchGraphParams.hybrid_sigmas`).
+HYBRID_GEOMETRIC = GeometricParams(prior_weight=10.0, model_sigma_m=0.3)
+
+
+@dataclass
+class PairEvidence:
+    """What one matched pair's matches say under each of its four relative-yaw hypotheses.
+
+    Attributes:
+        i, j: the panoramas (``i_T_j``: ``j`` in ``i``'s frame).
+        base_yaw: the yaw of ``i_T_j`` at hypothesis 0 (``m_j - m_i``, radians); hypothesis
+            ``k`` is ``base_yaw + k pi/2``.
+        inliers: ``[4]`` inlier count of each hypothesis (0 where no direction was found).
+        directions: ``[4, 2]`` unit direction of ``j`` in ``i``'s frame (NaN where none).
+        direction_std: ``[4]`` 1-sigma of each direction's angle (radians).
+        lengths: ``[4]`` floor-point baseline length (metres; NaN where none).
+        floor: per hypothesis, the log baseline lengths ``[K]`` its possible floor points imply
+            (:func:`~graph_covis_pyg.geometry.upright.floor_scale_candidates`), for a scale
+            pooled over the group.
+    """
+
+    i: int
+    j: int
+    base_yaw: float
+    inliers: np.ndarray
+    directions: np.ndarray
+    direction_std: np.ndarray
+    lengths: np.ndarray
+    floor: list[np.ndarray] = dataclasses.field(default_factory=lambda: [np.zeros(0)] * 4)
+
+    def yaw(self, k: int) -> float:
+        """The yaw of ``i_T_j`` under hypothesis ``k`` (radians)."""
+        return float(wrap_angle(self.base_yaw + (k % 4) * QUARTER))
+
+    def margin(self, k: int) -> int:
+        """Inliers of hypothesis ``k`` minus the best of the other three."""
+        others = np.delete(self.inliers, k % 4)
+        return int(self.inliers[k % 4] - others.max())
+
+
+def pair_evidence(m: "PairMatches", yaw_i: float, yaw_j: float, camera_height_i: float, camera_height_j: float,
+                  params: GeometricParams = DEFAULT_GEOMETRIC) -> PairEvidence:
+    """A pair's :class:`PairEvidence` from its matches and the two panoramas' Manhattan yaws
+    (radians, modulo 90°) and camera heights (metres)."""
+    from ..geometry.upright import floor_scale_candidates, lowest_cluster, solve_direction_known_yaw
+
+    base = float(wrap_angle(yaw_j - yaw_i))
+    inl = np.zeros(4, dtype=int)
+    dirs = np.full((4, 2), np.nan)
+    std = np.full(4, np.nan)
+    lengths = np.full(4, np.nan)
+    floor = [np.zeros(0)] * 4
+    if len(m) >= params.min_inliers:
+        for k in range(4):
+            pose = solve_direction_known_yaw(m.bearings_i, m.bearings_j, base + k * QUARTER,
+                                             threshold_deg=params.threshold_deg, min_inliers=params.min_inliers)
+            if pose is None:
+                continue
+            inl[k], dirs[k], std[k] = pose.num_inliers, pose.direction, pose.direction_std
+            floor[k] = floor_scale_candidates(m.bearings_i, m.bearings_j, pose, camera_height_i, camera_height_j,
+                                              tolerance=params.floor_tolerance)
+            centre = lowest_cluster(floor[k], params.floor_tolerance, params.floor_min_points)
+            if centre is not None:
+                lengths[k] = math.exp(centre)
+    return PairEvidence(m.i, m.j, base, inl, dirs, std, lengths, floor)
+
+
+def _pair_scores(n: int, evidence: Sequence[PairEvidence], prior_yaw: np.ndarray | None, covis: np.ndarray | None,
+                 base: np.ndarray, params: GeometricParams) -> dict[tuple[int, int], np.ndarray]:
+    """``{(i, j): [4] score of hypotheses k = c_j - c_i}`` for ``i < j``."""
+    scores: dict[tuple[int, int], np.ndarray] = {}
+    for e in evidence:
+        s = e.inliers.astype(np.float64)
+        scores[(e.i, e.j)] = s if e.i < e.j else s[(-np.arange(4)) % 4]
+    if prior_yaw is not None:
+        for i in range(n):
+            for j in range(i + 1, n):
+                c = 1.0 if covis is None else float(max(0.5 * (covis[i, j] + covis[j, i]), 0.0))
+                hyp = base[j] - base[i] + QUARTER * np.arange(4)
+                s = params.prior_weight * c * np.cos(hyp - prior_yaw[i, j])
+                scores[(i, j)] = scores.get((i, j), np.zeros(4)) + s
+    return scores
+
+
+def choose_rotations(n: int, manhattan_yaws: np.ndarray, evidence: Sequence[PairEvidence],
+                     prior_yaw: np.ndarray | None = None, covis: np.ndarray | None = None,
+                     params: GeometricParams = DEFAULT_GEOMETRIC) -> np.ndarray:
+    """The hypothesis ``c [N]`` (0..3) of every panorama: yaw ``manhattan_yaws + c pi/2``.
+
+    Maximises the summed score of every pair ``(i, j)`` under its hypothesis ``c_j - c_i``: the
+    inliers of its matches (:class:`PairEvidence`) plus ``params.prior_weight * covis_ij *
+    cos(hypothesis - prior_yaw[i, j])``. The first panorama with a yaw keeps ``c = 0`` (the
+    frame's choice); panoramas without one (NaN yaw) get 0 and take no part.
+
+    Args:
+        n: ``N``.
+        manhattan_yaws: ``[N]`` yaws modulo 90° (radians; NaN: none).
+        evidence: :class:`PairEvidence` of the matched pairs between panoramas with a yaw.
+        prior_yaw: ``[N, N]`` the learned model's yaw of ``i_T_j`` (radians), or ``None``.
+        covis: ``[N, N]`` the model's co-visibility in [0, 1] (weights the prior), or ``None``.
+        params: the settings.
+    """
+    base = np.asarray(manhattan_yaws, dtype=np.float64)
+    free = [k for k in range(n) if math.isfinite(base[k])]
+    c = np.zeros(n, dtype=int)
+    if len(free) < 2:
+        return c
+    scores = _pair_scores(n, [e for e in evidence if e.i in free and e.j in free], prior_yaw, covis,
+                          np.nan_to_num(base), params)
+    scores = {p: s for p, s in scores.items() if p[0] in free and p[1] in free}
+
+    def total(cc: np.ndarray) -> float:
+        return float(sum(s[(cc[j] - cc[i]) % 4] for (i, j), s in scores.items()))
+
+    rest = free[1:]
+    if len(free) <= params.exhaustive_max:
+        best = max(itertools.product(range(4), repeat=len(rest)), key=lambda combo: total(_with(c, rest, combo)))
+        return _with(c, rest, best)
+    # Local search: from the model's nearest hypotheses (or zeros), one panorama at a time.
+    if prior_yaw is not None:
+        for k in rest:
+            c[k] = int(np.rint(wrap_angle(prior_yaw[free[0], k] - (base[k] - base[free[0]])) / QUARTER)) % 4
+    improved = True
+    while improved:
+        improved = False
+        for k in rest:
+            old = total(c)
+            trial = [total(_with(c, [k], [v])) for v in range(4)]
+            v = int(np.argmax(trial))
+            if trial[v] > old + 1e-9:
+                c[k], improved = v, True
+    return c
+
+
+def _with(c: np.ndarray, idx: Sequence[int], values: Sequence[int]) -> np.ndarray:
+    out = c.copy()
+    out[list(idx)] = list(values)
+    return out
+
+
+@dataclass
+class GeometricInfo:
+    """What decided the geometric solver's poses.
+
+    Attributes:
+        rotation: ``[N]`` :data:`ROTATION_CUES`, what fixed each panorama's yaw.
+        position: ``[N]`` :data:`POSITION_CUES`, what fixed each panorama's position.
+        directions: the pairs ``(i, j)`` whose match direction entered the pose graph.
+        floor_lengths: those of them whose length came from floor points.
+        hypotheses: ``[N]`` the chosen hypothesis ``c`` of each panorama.
+        scale: what set the metric scale of the matched panoramas: ``"floor"`` (matched floor
+            points at the camera height) or ``"model"`` (the learned model's lengths).
+    """
+
+    rotation: list[str]
+    position: list[str]
+    directions: list[tuple[int, int]]
+    floor_lengths: list[tuple[int, int]]
+    hypotheses: list[int]
+    scale: str = "model"
+
+    @property
+    def contributed(self) -> bool:
+        """Whether any pair's matches entered the pose graph."""
+        return bool(self.directions)
+
+    @property
+    def factors(self) -> list[tuple[int, int]]:
+        """The pairs whose match direction entered the solution (as the match graphs' factors)."""
+        return list(self.directions)
+
+    @property
+    def connected(self) -> list[bool]:
+        """``[N]`` whether matches fixed each panorama's position."""
+        return [p == "matches" for p in self.position]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON fields of a benchmark record and of ``predict``'s output."""
+        return {"rotation_cue": list(self.rotation), "position_cue": list(self.position),
+                "match_directions": [list(p) for p in self.directions],
+                "floor_lengths": [list(p) for p in self.floor_lengths], "scale_cue": self.scale}
+
+
+def geometric_pose_graph(
+    model_poses: np.ndarray, covis: np.ndarray, origin: int, manhattan: Sequence["ManhattanYaw | None"],
+    matches: Mapping[tuple[int, int], "PairMatches"], camera_heights: Sequence[float] | float,
+    params: GeometricParams = DEFAULT_GEOMETRIC, evidence: Sequence[PairEvidence] | None = None,
+) -> tuple[np.ndarray, GeometricInfo]:
+    """Poses of a group from its lines and matches, the learned model's poses where they say nothing.
+
+    Steps: (1) every matched pair's :func:`pair_evidence` (or ``evidence`` when given);
+    (2) :func:`choose_rotations`, with the model's relative yaws ``inverse(model_poses[i]) ∘
+    model_poses[j]`` as the prior; (3) a GTSAM ``Pose2`` graph: every panorama's yaw held at its
+    chosen value (sigma ``params.yaw_sigma_deg``; the model's yaw, loosely, for a panorama
+    without a Manhattan yaw), a ``BetweenFactorPose2`` per pair whose chosen hypothesis has at
+    least ``params.min_inliers`` inliers (tight across the baseline; its floor-point length, else
+    the model's with a wide sigma), a weak ``BetweenFactorPose2`` per pair from the model's
+    relative translation, Cauchy kernels, a prior on the origin; Levenberg–Marquardt from the
+    model's positions and from the direction factors chained along their maximum-inlier spanning
+    tree, keeping the lowest robust cost.
+
+    Args:
+        model_poses: ``[N, 3]`` the learned model's ``origin_T_k`` (x m, y m, yaw rad).
+        covis: ``[N, N]`` the model's pair co-visibility in [0, 1].
+        origin: the output frame's panorama (the model's origin).
+        manhattan: each panorama's :class:`~graph_covis_pyg.geometry.manhattan.ManhattanYaw`
+            (or ``None``).
+        matches: ``{(i, j): PairMatches}``, ``i < j``, the matched pairs.
+        camera_heights: ``[N]`` or one camera height above the floor (metres).
+        params: the settings.
+        evidence: precomputed :func:`pair_evidence` of the pairs (default: computed here).
+
+    Returns:
+        ``(poses [N, 3], info)``: ``origin_T_k`` (x m, y m, yaw rad) and :class:`GeometricInfo`.
+    """
+    model_poses = np.asarray(model_poses, dtype=np.float64)
+    n = len(model_poses)
+    check_origin(origin, n)
+    heights = np.broadcast_to(np.asarray(camera_heights, dtype=np.float64), (n,))
+    m_yaw = np.array([np.nan if (m is None or not math.isfinite(m.yaw)) else m.yaw for m in manhattan])
+    has = np.isfinite(m_yaw)
+    if evidence is None:
+        evidence = [pair_evidence(pm, m_yaw[i], m_yaw[j], heights[i], heights[j], params)
+                    for (i, j), pm in sorted(matches.items()) if has[i] and has[j]]
+    model_rel = np.array([[se2_compose(se2_inverse(model_poses[i]), model_poses[j]) for j in range(n)] for i in range(n)])
+    c = choose_rotations(n, m_yaw, evidence, model_rel[..., 2], covis, params)
+
+    # Yaws in one frame: the model's frame turned onto the Manhattan one where panoramas have lines.
+    yaws = np.where(has, np.nan_to_num(m_yaw) + c * QUARTER, 0.0)
+    if has.any():
+        offset = float(np.angle(np.mean(np.exp(1j * (model_poses[has, 2] - yaws[has])))))
+    else:
+        offset = 0.0
+    yaws = np.where(has, yaws, model_poses[:, 2] - offset)
+    model_xy = model_poses[:, :2] @ rot2(-offset).T
+
+    rot_cue = np.where(has, "lines+model", "model").astype(object)
+    directions: dict[tuple[int, int], tuple[np.ndarray, float]] = {}
+    lengths: dict[tuple[int, int], tuple[float, float]] = {}
+    min_dir = math.radians(params.min_direction_sigma_deg)
+    for e in evidence:
+        k = (c[e.j] - c[e.i]) % 4
+        if e.margin(k) >= params.min_margin:
+            rot_cue[e.i] = rot_cue[e.j] = "lines+matches"
+        if e.inliers[k] < params.min_inliers:
+            continue
+        directions[(e.i, e.j)] = (rot2(yaws[e.i]) @ e.directions[k], max(float(e.direction_std[k]), min_dir))
+        if math.isfinite(e.lengths[k]):
+            lengths[(e.i, e.j)] = (float(e.lengths[k]), params.length_rel_sigma * e.lengths[k] + params.length_sigma_m)
+    # A panorama without lines: the yaw and direction of its best matched pair's free solution.
+    from ..matching.edges import pair_edge
+    from .matches import DEFAULT_PARAMS
+
+    free_edges = []
+    for (i, j), pm in sorted(matches.items()):
+        if not (has[i] and has[j]):
+            edge = pair_edge(pm, heights[i], heights[j])
+            if edge is not None and edge.num_inliers >= DEFAULT_PARAMS.min_inliers:
+                free_edges.append(edge)
+    placed = has.copy()
+    for edge in sorted(free_edges, key=lambda e: -e.num_inliers):
+        i, j = edge.i, edge.j
+        if placed[i] != placed[j]:                    # one end's yaw known: the other follows
+            if placed[i]:
+                yaws[j] = wrap_angle(yaws[i] + edge.yaw)
+                placed[j], rot_cue[j] = True, "matches"
+            else:
+                yaws[i] = wrap_angle(yaws[j] - edge.yaw)
+                placed[i], rot_cue[i] = True, "matches"
+    for edge in free_edges:
+        if placed[edge.i] and placed[edge.j] and rot_cue[edge.i] != "model" and rot_cue[edge.j] != "model":
+            sig = max(edge.direction_std, min_dir)
+            directions[(edge.i, edge.j)] = (rot2(yaws[edge.i]) @ edge.direction, sig)
+            if edge.length is not None:
+                lengths[(edge.i, edge.j)] = (edge.length, params.length_rel_sigma * edge.length + params.length_sigma_m)
+    # The shape of the panoramas that directions connect to the origin, then its scale.
+    from ..geometry.upright import lowest_cluster
+
+    shape = positions_from_directions(n, directions, anchor=origin, kernel=params.kernel)
+    reached = np.zeros(n, dtype=bool)
+    if directions:
+        import networkx as nx
+
+        g = nx.Graph(list(directions))
+        if origin in g:
+            reached[list(nx.node_connected_component(g, origin))] = True
+    scale_cue = "model"
+    if reached.sum() >= 2:
+        def shape_len(i: int, j: int) -> float:
+            return float(np.linalg.norm(shape[j] - shape[i]))
+
+        # (1) the median over pairs of their floor-point length over the shape's
+        ratios = [lengths[p][0] / shape_len(*p) for p in lengths if reached[p[0]] and reached[p[1]]]
+        scale = float(np.median(ratios)) if ratios else None
+        if scale is None:       # (2) every pair's possible floor points at once: the lowest cluster
+            pooled = [e.floor[(c[e.j] - c[e.i]) % 4] - math.log(shape_len(e.i, e.j)) for e in evidence
+                      if (e.i, e.j) in directions and reached[e.i] and len(e.floor[(c[e.j] - c[e.i]) % 4])]
+            centre = lowest_cluster(np.concatenate(pooled), params.floor_tolerance,
+                                    params.floor_min_points) if pooled else None
+            scale = None if centre is None else math.exp(centre)
+        if scale is not None:
+            scale_cue = "floor"
+        else:                   # (3) the model's lengths
+            scale = float(np.median([np.linalg.norm(model_xy[j] - model_xy[i]) / shape_len(i, j)
+                                     for (i, j) in directions if reached[i] and reached[j]]))
+        shape = shape * scale
+    xy = model_xy[origin] + shape
+    # Panoramas no direction reaches: the model's displacements from the placed ones.
+    out_idx = [k for k in range(n) if not reached[k] and k != origin]
+    if out_idx:
+        fixed = reached.copy()
+        fixed[origin] = True
+        col = {k: 2 * c_ for c_, k in enumerate(out_idx)}
+        rows, rhs = [], []
+        for i in range(n):
+            for j in range(n):
+                if i == j or (fixed[i] and fixed[j]) or (not fixed[i] and i > j and not fixed[j]):
+                    continue
+                w = max(0.5 * (covis[i, j] + covis[j, i]), params.min_covis)
+                t = model_xy[j] - model_xy[i]
+                for axis in range(2):
+                    r = np.zeros(2 * len(out_idx))
+                    target = w * t[axis]
+                    if fixed[j]:
+                        target -= w * xy[j, axis]
+                    else:
+                        r[col[j] + axis] += w
+                    if fixed[i]:
+                        target += w * xy[i, axis]
+                    else:
+                        r[col[i] + axis] -= w
+                    rows.append(r)
+                    rhs.append(target)
+        sol = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0].reshape(-1, 2)
+        xy[out_idx] = sol
+    info = GeometricInfo(list(rot_cue), ["matches" if r else "model" for r in reached], sorted(directions),
+                         sorted(lengths), [int(v) for v in c], scale_cue if reached.sum() >= 2 else "model")
+    world = np.concatenate([xy, yaws[:, None]], axis=1)
+    return in_origin_frame(world, origin), info

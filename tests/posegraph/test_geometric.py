@@ -1,0 +1,140 @@
+"""Tests of the geometric group solver (graph_covis_pyg/posegraph/geometric.py): rotations from
+Manhattan yaws and matches, translations from matches under them, the model where they say nothing."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from graph_covis_pyg.geometry.frames import se2_apply, se2_inverse, wrap_angle
+from graph_covis_pyg.geometry.manhattan import ManhattanYaw, wrap_mod90
+from graph_covis_pyg.matching.match import PairMatches
+from graph_covis_pyg.metrics import pose_errors, relative_rotation_errors
+from graph_covis_pyg.posegraph.geometric import (GeometricParams, PairEvidence, choose_rotations,
+                                                 geometric_pose_graph, pair_evidence)
+from posegraph_helpers import in_frame
+
+HEIGHT = 1.5
+# Four panoramas of a 7 m x 6 m room whose walls run along the world axes.
+WORLD = np.array([[0.0, 0.0, 0.3], [2.5, 0.8, -1.2], [1.0, 2.6, 2.4], [3.6, 2.9, 0.9]])
+
+
+def scene_points(rng: np.random.Generator) -> np.ndarray:
+    """Wall points, then floor points (metres, floor at z = 0)."""
+    wall = rng.integers(0, 4, 600)
+    x, y = rng.uniform(-1.5, 5.5, 600), rng.uniform(-1.0, 5.0, 600)
+    x = np.where(wall == 2, -1.5, np.where(wall == 3, 5.5, x))
+    y = np.where(wall == 0, -1.0, np.where(wall == 1, 5.0, y))
+    walls = np.column_stack([x, y, rng.uniform(0.0, 2.6, 600)])
+    floor = np.column_stack([rng.uniform(-1.5, 5.5, 200), rng.uniform(-1.0, 5.0, 200), np.zeros(200)])
+    return np.concatenate([walls, floor])
+
+
+def bearings(pose: np.ndarray, pts: np.ndarray, rng: np.random.Generator, noise_deg: float = 0.1) -> np.ndarray:
+    local = se2_apply(se2_inverse(pose), pts[:, :2])
+    v = np.column_stack([local, pts[:, 2] - HEIGHT]) + rng.normal(0, math.radians(noise_deg), (len(pts), 3)) \
+        * np.linalg.norm(np.column_stack([local, pts[:, 2] - HEIGHT]), axis=1, keepdims=True)
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def group_matches(world: np.ndarray, rng: np.random.Generator, outliers: float = 0.3,
+                  pairs: list[tuple[int, int]] | None = None) -> dict[tuple[int, int], PairMatches]:
+    n = len(world)
+    pts = scene_points(rng)
+    out = {}
+    for i, j in pairs or [(i, j) for i in range(n) for j in range(i + 1, n)]:
+        f_i, f_j = bearings(world[i], pts, rng), bearings(world[j], pts, rng)
+        bad = rng.random(len(pts)) < outliers
+        f_j[bad] = f_j[rng.permutation(np.flatnonzero(bad))]
+        m = len(pts)
+        out[(i, j)] = PairMatches(i, j, f_i, f_j, np.ones(m), np.zeros((m, 2)), np.zeros((m, 2)))
+    return out
+
+
+def manhattan_of(world: np.ndarray, rng: np.random.Generator, noise_deg: float = 0.2) -> list[ManhattanYaw]:
+    """Each panorama's yaw modulo 90°, the walls along the world axes."""
+    yaws = wrap_mod90(world[:, 2] + np.radians(rng.normal(0, noise_deg, len(world))))
+    return [ManhattanYaw(float(y), 0.8, 0.1, float("nan"), 300.0, 80, True) for y in yaws]
+
+
+def model_poses(world: np.ndarray, rng: np.random.Generator, yaw_deg: float, xy_m: float) -> np.ndarray:
+    noisy = world + np.column_stack([rng.normal(0, xy_m, (len(world), 2)), np.radians(rng.normal(0, yaw_deg, len(world)))])
+    return in_frame(noisy, 0)
+
+
+def test_pair_evidence_prefers_the_true_hypothesis() -> None:
+    rng = np.random.default_rng(0)
+    mh = manhattan_of(WORLD, rng)
+    m = group_matches(WORLD[:2], rng)[(0, 1)]
+    ev = pair_evidence(m, mh[0].yaw, mh[1].yaw, HEIGHT, HEIGHT)
+    true_rel = wrap_angle(WORLD[1, 2] - WORLD[0, 2])
+    k = int(np.argmax(ev.inliers))
+    assert abs(wrap_angle(ev.yaw(k) - true_rel)) < math.radians(1.0)
+    assert ev.margin(k) > 100
+    assert abs(ev.lengths[k] / np.linalg.norm(WORLD[1, :2] - WORLD[0, :2]) - 1) < 0.05
+
+
+def test_geometric_recovers_the_group_when_the_model_is_far_off() -> None:
+    rng = np.random.default_rng(1)
+    model = model_poses(WORLD, rng, yaw_deg=35.0, xy_m=1.0)
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, manhattan_of(WORLD, rng),
+                                       group_matches(WORLD, rng), HEIGHT)
+    ate, are = pose_errors(poses, WORLD)
+    assert np.median(relative_rotation_errors(poses, WORLD)) < 0.5
+    assert ate.max() < 0.15 and are.max() < 1.0
+    assert info.rotation == ["lines+matches"] * 4 and info.position == ["matches"] * 4
+    assert len(info.directions) == 6 and len(info.floor_lengths) >= 4
+    # And the model's poses alone (same rotations family) are far worse.
+    assert np.median(relative_rotation_errors(model, WORLD)) > 5
+
+
+def test_without_matches_the_model_chooses_the_hypotheses_and_the_positions() -> None:
+    rng = np.random.default_rng(2)
+    model = model_poses(WORLD, rng, yaw_deg=8.0, xy_m=0.05)
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, manhattan_of(WORLD, rng), {}, HEIGHT)
+    assert np.max(relative_rotation_errors(poses, WORLD)) < 1.0   # the lines' precision, the model's choice
+    assert info.rotation == ["lines+model"] * 4 and info.position == ["model"] * 4 and not info.contributed
+    np.testing.assert_allclose(poses[:, :2], model[:, :2], atol=0.25)
+
+
+def test_a_panorama_without_lines_takes_its_pose_from_free_matches_else_the_model() -> None:
+    rng = np.random.default_rng(3)
+    mh = manhattan_of(WORLD, rng)
+    mh[2] = ManhattanYaw(float("nan"), 0.0, 0.0, float("nan"), 0.0, 0, False)
+    model = model_poses(WORLD, rng, yaw_deg=3.0, xy_m=0.5)
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, group_matches(WORLD, rng), HEIGHT)
+    assert info.rotation[2] == "matches" and info.rotation.count("lines+matches") == 3
+    ate, are = pose_errors(poses, WORLD)
+    assert ate.max() < 0.3 and are.max() < 1.0
+    # Without its matches it keeps the model's yaw and position.
+    only = {p: m for p, m in group_matches(WORLD, rng).items() if 2 not in p}
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, only, HEIGHT)
+    assert info.rotation[2] == "model" and info.position[2] == "model"
+    assert abs(wrap_angle((poses[2, 2] - poses[0, 2]) - (model[2, 2] - model[0, 2]))) < math.radians(3.0)
+
+
+def test_choose_rotations_local_search_agrees_with_the_exhaustive_search() -> None:
+    rng = np.random.default_rng(4)
+    n = 7
+    yaws = rng.uniform(-np.pi / 4, np.pi / 4, n)
+    c_true = np.concatenate([[0], rng.integers(0, 4, n - 1)])
+    evidence = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            if rng.random() < 0.6:
+                inl = rng.integers(0, 15, 4)
+                inl[(c_true[j] - c_true[i]) % 4] = 40
+                evidence.append(PairEvidence(i, j, float(yaws[j] - yaws[i]), inl, np.full((4, 2), np.nan),
+                                             np.full(4, np.nan), np.full(4, np.nan)))
+    prior = (yaws + c_true * np.pi / 2)[None, :] - (yaws + c_true * np.pi / 2)[:, None]
+    exhaustive = choose_rotations(n, yaws, evidence, prior, params=GeometricParams(exhaustive_max=7))
+    local = choose_rotations(n, yaws, evidence, prior, params=GeometricParams(exhaustive_max=3))
+    np.testing.assert_array_equal(exhaustive, c_true)
+    np.testing.assert_array_equal(local, c_true)
+
+
+def test_choose_rotations_ignores_panoramas_without_a_yaw() -> None:
+    assert choose_rotations(3, np.array([0.1, np.nan, 0.2]), []).tolist() == [0, 0, 0]
+    with pytest.raises(ValueError):
+        geometric_pose_graph(np.zeros((3, 3)), np.eye(3), 5, [None] * 3, {}, HEIGHT)
