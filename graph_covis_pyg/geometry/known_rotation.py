@@ -155,7 +155,7 @@ def positions_from_directions(
     owner = np.repeat(np.arange(len(pairs)), 2)
     weights = np.ones(len(pairs))
     for _ in range(iterations):     # iteratively reweighted: Cauchy weights of each pair's misfit
-        x = lsq_linear(a_mat * weights[owner, None], b_vec, bounds=bounds).x
+        x = lsq_linear(a_mat * weights[owner, None], b_vec, bounds=bounds, method="bvls").x   # exact, small
         misfit = np.sqrt(np.bincount(owner, (a_mat @ x) ** 2, minlength=len(pairs)))
         new = 1.0 / np.sqrt(1.0 + (misfit / kernel) ** 2)
         if np.allclose(new, weights, atol=1e-4):
