@@ -131,10 +131,11 @@ def bootstrap_differences(
     resamples: int = BOOTSTRAP_RESAMPLES,
     level: float = BOOTSTRAP_LEVEL,
     seed: int = 0,
+    baselines: Sequence[str] | None = None,
 ) -> list[Difference]:
     """``reference`` minus every other method (those without the Manhattan snap: :func:`snap_differences`
-    compares each snapped method with itself), per group size, metric and statistic, with a
-    bootstrap interval over homes.
+    compares each snapped method with itself), or minus each of ``baselines`` present, per group
+    size, metric and statistic, with a bootstrap interval over homes.
 
     Each resample draws the homes of a size with replacement and pools the per-panorama errors
     of all their groups, the same groups for both methods (a paired comparison). An interval
@@ -153,10 +154,11 @@ def bootstrap_differences(
     if reference not in methods:
         return []
     by = _by_size_and_method(records)
+    others = [b for b in methods if b != reference and b not in SNAPPED_METHODS] if baselines is None \
+        else [b for b in baselines if b in methods and b != reference]
     pairs = [(n, base, by[(n, reference)], by[(n, base)])
-             for n in sorted({r["size"] for r in records}) for base in methods
-             if base != reference and base not in SNAPPED_METHODS]
-    return _paired_bootstrap(pairs, resamples, level, seed)
+             for n in sorted({r["size"] for r in records}) for base in others]
+    return _paired_bootstrap(pairs, resamples, level, seed) if pairs else []
 
 
 def snap_differences(

@@ -423,12 +423,17 @@ def run(args: argparse.Namespace) -> int:
     match_summary = matching_summary(records)
     differences = bootstrap_differences(records, seed=args.seed)
     snap_diffs = snap_differences(records, seed=args.seed)
+    # the geometric solver against the learned model it falls back on, snapped and not
+    geo_diffs = bootstrap_differences(records, "geometric", seed=args.seed,
+                                      baselines=("graphcovis+manhattan", "graphcovis", "matches"))
     refs = reference_records(records, {r.index: r.world_pose for r in results}, seed=args.seed)
     ref_table = build_reference_table(refs)
     print("\n" + format_tables(tables) + "\n" + format_references(ref_table) + "\n" + format_differences(differences)
           + "\n", flush=True)
     if snap_diffs:
         print(format_differences(snap_diffs, snap=True) + "\n", flush=True)
+    if geo_diffs:
+        print(format_differences(geo_diffs, reference="geometric") + "\n", flush=True)
     if match_summary:
         print(format_matching_summary(match_summary) + "\n", flush=True)
 
@@ -442,11 +447,12 @@ def run(args: argparse.Namespace) -> int:
         "tables": {k: t.to_dict() for k, t in tables.items()},
         "differences": [d.to_dict() for d in differences],
         "snap_differences": [d.to_dict() for d in snap_diffs],
+        "geometric_differences": [d.to_dict() for d in geo_diffs],
         "references": references_by_size(refs),
         "matching": match_summary,
     }
     figures = _write_results(args.out, payload, records, results, lambda figs: results_markdown(
-        tables, config, figs, differences, ref_table, match_summary, snap_diffs), start)
+        tables, config, figs, differences, ref_table, match_summary, snap_diffs, geo_diffs), start)
     log(f"wrote {args.out / 'results.json'}, results.md and {len(figures)} figures in {time.time() - start:.0f} s")
     return 0
 

@@ -120,11 +120,13 @@ def evaluate(
 def results_markdown(
     tables: dict[str, Any], config: dict[str, Any], figures: Sequence[str], differences: Sequence[Any] = (),
     references: Table | None = None, matching: dict[str, Any] | None = None, snapped: Sequence[Any] = (),
+    geometric: Sequence[Any] = (),
 ) -> str:
     """``results.md``: what was evaluated, the three tables, the reference rows
     (:func:`~benchmarks.references.build_reference_table`, when given), Graph-CoVis minus each
     baseline with its bootstrap interval, each method with the Manhattan snap minus without
-    (``snapped``, :func:`~benchmarks.differences.snap_differences`), links to the figures."""
+    (``snapped``, :func:`~benchmarks.differences.snap_differences`), the geometric solver minus
+    the learned model and Matches + PGO (``geometric``), links to the figures."""
     ck = config["checkpoints"]
     lines = [
         "# Graph-CoVis benchmark", "",
@@ -164,5 +166,8 @@ def results_markdown(
     if snapped:
         lines += [format_differences(snapped, snap=True, markdown=True), "",
                   "✓: the interval lies below 0 (the snap lowers the error), ✗: above 0.", ""]
+    if geometric:
+        lines += [format_differences(geometric, reference="geometric", markdown=True), "",
+                  "✓: the interval lies below 0 (the geometric solver lower), ✗: above 0.", ""]
     lines += [f"![{Path(f).stem}]({f})" for f in figures]
     return "\n".join(lines) + "\n"

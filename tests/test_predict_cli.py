@@ -437,6 +437,17 @@ def test_predict_matches_and_hybrid_write_json_and_plot(work, monkeypatch, capsy
         with Image.open(work / f"{method}.png") as im:
             im.verify()
     assert list((tmp_path / "cache").rglob("*.npz"))  # features were cached per image
+    # the geometric solver: its own rotations (no +manhattan variant), and what fixed each pose
+    code = main(["predict", *imgs, "--method", "geometric", "--checkpoint", "graphcovis.pt", "--json", "geo.json"])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    rec = json.loads((work / "geo.json").read_text())
+    assert rec["method"] == "geometric" and rec["matching"]["scale_cue"] in ("floor", "model")
+    from graph_covis_pyg.posegraph.geometric import POSITION_CUES, ROTATION_CUES
+
+    for p in rec["poses"]:
+        assert p["cues"]["rotation"] in ROTATION_CUES and p["cues"]["position"] in POSITION_CUES
+    assert "what fixed each pose (rotation / position):" in out.out
 
 
 def test_matching_methods_without_the_extra_say_how_to_install(work, monkeypatch, capsys):
@@ -445,7 +456,7 @@ def test_matching_methods_without_the_extra_say_how_to_install(work, monkeypatch
 
     monkeypatch.chdir(work)
     monkeypatch.setattr(matching, "available", lambda: False)
-    for method in ("matches", "hybrid"):
+    for method in ("matches", "hybrid", "geometric"):
         code = main(["predict", "p0.jpg", "p1.jpg", "--method", method])
         out = capsys.readouterr()
         _assert_one_line_error(code, out.out, out.err, "graph-covis-pyg[matching]", [method])

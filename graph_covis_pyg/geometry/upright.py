@@ -348,6 +348,21 @@ class UprightPose:
         return np.array([scale * self.direction[0], scale * self.direction[1], self.yaw])
 
 
+def _usable_matches(f_i: np.ndarray, f_j: np.ndarray, threshold_deg: float, min_inliers: int,
+                    fewest: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The solvers' checks: ``[M, 3]`` bearings normalised, and the indices of the matches whose
+    two bearings are usable (finite, non-zero); ``ValueError`` on bad shapes or settings."""
+    f_i = _bearings("f_i", f_i)
+    f_j = _bearings("f_j", f_j, len(f_i))
+    if not (math.isfinite(threshold_deg) and threshold_deg > 0):
+        raise ValueError(f"threshold_deg must be positive and finite, got {threshold_deg!r}")
+    if min_inliers < fewest:
+        raise ValueError(f"min_inliers must be >= {fewest}, got {min_inliers!r}")
+    f_i, ok_i = _normalise(f_i)
+    f_j, ok_j = _normalise(f_j)
+    return f_i, f_j, np.flatnonzero(ok_i & ok_j)
+
+
 def solve_upright_pose(
     f_i: np.ndarray,
     f_j: np.ndarray,
@@ -387,16 +402,8 @@ def solve_upright_pose(
     Raises:
         ValueError: bearings not ``[M, 3]`` or of different lengths, bad settings.
     """
-    f_i = _bearings("f_i", f_i)
-    f_j = _bearings("f_j", f_j, len(f_i))
-    if not (math.isfinite(threshold_deg) and threshold_deg > 0):
-        raise ValueError(f"threshold_deg must be positive and finite, got {threshold_deg!r}")
-    if min_inliers < 3:
-        raise ValueError(f"min_inliers must be >= 3, got {min_inliers!r}")
+    f_i, f_j, valid = _usable_matches(f_i, f_j, threshold_deg, min_inliers, 3)
     m = len(f_i)
-    f_i, ok_i = _normalise(f_i)
-    f_j, ok_j = _normalise(f_j)
-    valid = np.flatnonzero(ok_i & ok_j)
     if len(valid) < min_inliers:
         return None
     a, b = f_i[valid], f_j[valid]
@@ -638,17 +645,9 @@ def solve_direction_known_yaw(
     """
     from scipy.optimize import least_squares
 
-    f_i = _bearings("f_i", f_i)
-    f_j = _bearings("f_j", f_j, len(f_i))
-    if not (math.isfinite(threshold_deg) and threshold_deg > 0):
-        raise ValueError(f"threshold_deg must be positive and finite, got {threshold_deg!r}")
-    if min_inliers < 2:
-        raise ValueError(f"min_inliers must be >= 2, got {min_inliers!r}")
+    f_i, f_j, valid = _usable_matches(f_i, f_j, threshold_deg, min_inliers, 2)
     yaw = float(yaw)
     m = len(f_i)
-    f_i, ok_i = _normalise(f_i)
-    f_j, ok_j = _normalise(f_j)
-    valid = np.flatnonzero(ok_i & ok_j)
     if len(valid) < min_inliers:
         return None
     a, b = f_i[valid], _rotate_z(yaw, f_j[valid])

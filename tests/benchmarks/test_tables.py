@@ -240,6 +240,14 @@ def test_a_constant_shift_is_found_exactly_and_outside_noise():
     assert all(d.low > 0 for d in rows_up) and ">" in format_differences(rows_up)
 
 
+def test_differences_against_named_baselines_only():
+    recs = _homes_records(np.random.default_rng(0), shift=-0.2)
+    rows = bootstrap_differences(recs, "pgo", resamples=50, baselines=("graphcovis", "absent"))
+    assert {(d.size, d.baseline) for d in rows} == {(3, "graphcovis")}       # absent ones skipped
+    assert all(d.value == pytest.approx(0.2 if d.metric == "ate_m" else 2.0) for d in rows)
+    assert bootstrap_differences(recs, "pgo", baselines=("absent",)) == []
+
+
 def test_unrelated_errors_give_an_interval_around_the_observed_difference():
     recs = _homes_records(np.random.default_rng(3), homes=30)
     rows = bootstrap_differences(recs, resamples=500, seed=5)
