@@ -7,7 +7,7 @@
     graph-covis evaluate CKPT --data DIR [--val-groups N] [--seed S] [--json out.json]
     graph-covis soup RUN_A/best.pt RUN_B/best.pt [...] --out RUN --data DIR
     graph-covis revalidate CKPT --data DIR
-    graph-covis predict a.jpg b.jpg c.jpg [--checkpoint CKPT] [--method graphcovis|greedy|pgo|matches|hybrid]
+    graph-covis predict a.jpg b.jpg c.jpg [--checkpoint CKPT] [--method graphcovis|greedy|pgo|matches|hybrid|geometric]
                         [--manhattan auto|on|off] [--json out.json] [--plot out.png] [--camera-height M]
                         [--device cpu|cuda] [--knn K] [--origins select|average]
     graph-covis --version

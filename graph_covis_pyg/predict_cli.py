@@ -1,14 +1,15 @@
 """``graph-covis predict``: poses of your own panoramas, as a table, JSON and a top-down plot.
 
-    graph-covis predict a.jpg b.jpg c.jpg [--checkpoint CKPT] [--method graphcovis|greedy|pgo|matches|hybrid]
+    graph-covis predict a.jpg b.jpg c.jpg [--checkpoint CKPT] [--method graphcovis|greedy|pgo|matches|hybrid|geometric]
                         [--manhattan auto|on|off]
                         [--json out.json] [--plot out.png] [--camera-height 1.5] [--device cpu|cuda]
 
 Images are upright equirectangular panoramas of any 2:1 size, resized to the model's input
 height. ``graphcovis`` needs a Graph-CoVis checkpoint, ``greedy`` and ``pgo`` (CoVisPose on every
 pair + spanning tree / pose graph optimisation) a CoVisPose one. ``matches`` (feature matches +
-pose graph, no model) and ``hybrid`` (Graph-CoVis refined with feature matches, a Graph-CoVis
-checkpoint) need the optional ``[matching]`` extra (:mod:`graph_covis_pyg.matching`); they match
+pose graph, no model), ``hybrid`` (Graph-CoVis refined with feature matches, a Graph-CoVis
+checkpoint) and ``geometric`` (rotations from line segments and matches, translations from
+matches, Graph-CoVis where they say nothing: docs/geometric.md) need the optional ``[matching]`` extra (:mod:`graph_covis_pyg.matching`); they match
 the full-resolution images, and take the metric length of a baseline from floor points at
 ``--camera-height``. Without ``--checkpoint`` the
 shipped ``cpu`` checkpoints installed with the package are used
@@ -384,7 +385,7 @@ def add_predict_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--json", help="write the poses and co-visibility here")
     p.add_argument("--plot", help="write a top-down figure here (.png, .pdf, .svg, ...)")
     p.add_argument("--camera-height", type=_camera_height, default=DEFAULT_CAMERA_HEIGHT, metavar="M",
-                   help="assumed camera height in metres for the plotted boundary and, with matches / hybrid, for "
+                   help="assumed camera height in metres for the plotted boundary and, with matches / hybrid / geometric, for "
                         f"baseline lengths from matched floor points (default: {DEFAULT_CAMERA_HEIGHT})")
     p.add_argument("--device", default="cpu", choices=DEVICES, help="(default: cpu)")
     p.add_argument("--knn", type=positive_int, default=None, metavar="K",
