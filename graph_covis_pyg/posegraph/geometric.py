@@ -11,11 +11,11 @@ so the matches of a pair say how well each of its four hypotheses explains them 
 floor-point length). :func:`choose_rotations` picks the combination ``c`` of the group that
 explains the most inliers, with the learned model's relative yaws as a weak prior (exhaustive for
 up to :attr:`GeometricParams.exhaustive_max` panoramas with a yaw, local search beyond).
-:func:`geometric_pose_graph` then solves the positions in a GTSAM ``Pose2`` graph whose rotations
-are held tight: a factor per pair with a direction (its length from floor points, or the model's
-with a wide sigma), the model's relative translations as weak factors on every pair (the fallback
-where no match reaches, and the scale where no floor point does), robust kernels. Panoramas with
-no Manhattan yaw keep the model's yaw.
+:func:`geometric_pose_graph` then averages the pair directions under the chosen rotations into
+the group's shape (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions`),
+scales it from matched floor points at the camera height (else the model's lengths) and places
+the panoramas that no direction reaches from the model's relative translations. A panorama with
+no Manhattan yaw takes its yaw from a matched pair's free solution, else from the model.
 
 What decided each panorama's pose is reported per panorama (:class:`GeometricInfo`).
 """
@@ -37,7 +37,7 @@ if TYPE_CHECKING:
     from ..geometry.manhattan import ManhattanYaw
     from ..matching.match import PairMatches
 
-__all__ = ["GeometricParams", "DEFAULT_GEOMETRIC", "HYBRID_GEOMETRIC", "PairEvidence", "GeometricInfo",
+__all__ = ["GeometricParams", "DEFAULT_GEOMETRIC", "PairEvidence", "GeometricInfo",
            "pair_evidence", "choose_rotations", "geometric_pose_graph", "ROTATION_CUES", "POSITION_CUES"]
 
 QUARTER = 0.5 * math.pi
@@ -65,19 +65,12 @@ class GeometricParams:
             ``(i, j)`` gains ``prior_weight * covis_ij * cos(hypothesis - model)``.
         exhaustive_max: groups of up to this many panoramas with a yaw are searched
             exhaustively (``4 ** (n - 1)`` combinations); larger ones by local search.
-        yaw_sigma_deg: how tightly the chosen rotations are held (degrees).
-        free_yaw_sigma_deg: the same for a panorama with no Manhattan yaw (the model's yaw).
         min_direction_sigma_deg: floor on a direction's sigma across the baseline (degrees).
         floor_tolerance, floor_min_points: relative width and fewest points of the floor cluster
             of a pair's floor-point length, and of the group's pooled scale
             (:func:`~graph_covis_pyg.geometry.upright.lowest_cluster`).
-        length_rel_sigma, length_sigma_m: sigma of a floor-point length: this share of it plus
-            this many metres.
-        unknown_length_rel_sigma: sigma of the length of a pair with a direction but no floor
-            point, as a share of the model's length (at least ``model_sigma_m``).
-        model_sigma_m: sigma (m) of the model's relative translation of a pair of co-visibility 1
-            (``model_sigma_m / max(covis, min_covis)`` otherwise).
-        min_covis: see ``model_sigma_m``.
+        min_covis: a panorama no direction reaches is placed from the model's relative
+            translations to the placed ones, weighted by their co-visibility, at least this.
         kernel: Cauchy kernel width (whitened units) of every factor.
     """
 
@@ -86,15 +79,9 @@ class GeometricParams:
     min_margin: int = 3
     prior_weight: float = 3.0
     exhaustive_max: int = 6
-    yaw_sigma_deg: float = 0.1
-    free_yaw_sigma_deg: float = 20.0
     min_direction_sigma_deg: float = 1.0
     floor_tolerance: float = 0.1
     floor_min_points: int = 5
-    length_rel_sigma: float = 0.1
-    length_sigma_m: float = 0.05
-    unknown_length_rel_sigma: float = 1.0
-    model_sigma_m: float = 1.0
     min_covis: float = 0.1
     kernel: float = 2.0
 
@@ -105,9 +92,6 @@ class GeometricParams:
 
 #: The geometric method's settings (the learned model a weak prior).
 DEFAULT_GEOMETRIC = GeometricParams()
-#: The Hybrid's: the same solver, the learned model's poses weighted as the Graph-CoVis prior of
-#: the match pose graph (:attr:`~graph_covis_pyg.posegraph.MatchGraphParams.hybrid_sigmas`).
-HYBRID_GEOMETRIC = GeometricParams(prior_weight=10.0, model_sigma_m=0.3)
 
 
 @dataclass
@@ -298,14 +282,16 @@ def geometric_pose_graph(
 
     Steps: (1) every matched pair's :func:`pair_evidence` (or ``evidence`` when given);
     (2) :func:`choose_rotations`, with the model's relative yaws ``inverse(model_poses[i]) ∘
-    model_poses[j]`` as the prior; (3) a GTSAM ``Pose2`` graph: every panorama's yaw held at its
-    chosen value (sigma ``params.yaw_sigma_deg``; the model's yaw, loosely, for a panorama
-    without a Manhattan yaw), a ``BetweenFactorPose2`` per pair whose chosen hypothesis has at
-    least ``params.min_inliers`` inliers (tight across the baseline; its floor-point length, else
-    the model's with a wide sigma), a weak ``BetweenFactorPose2`` per pair from the model's
-    relative translation, Cauchy kernels, a prior on the origin; Levenberg–Marquardt from the
-    model's positions and from the direction factors chained along their maximum-inlier spanning
-    tree, keeping the lowest robust cost.
+    model_poses[j]`` as the prior; a panorama without a Manhattan yaw takes the yaw of its
+    best-matched pair's free solution (:func:`graph_covis_pyg.matching.edges.pair_edge`) to a
+    panorama with one, else the model's; (3) the shape of the panoramas that the chosen
+    hypotheses' directions (at least ``params.min_inliers`` inliers) connect to the origin,
+    by translation averaging
+    (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions`); (4) its scale:
+    the median over pairs of their floor-point length over the shape's, else the lowest cluster
+    of every pair's possible floor points at once, else the model's lengths; (5) the panoramas no
+    direction reaches, from the model's relative translations to the placed ones (least squares
+    weighted by co-visibility).
 
     Args:
         model_poses: ``[N, 3]`` the learned model's ``origin_T_k`` (x m, y m, yaw rad).
@@ -344,7 +330,7 @@ def geometric_pose_graph(
 
     rot_cue = np.where(has, "lines+model", "model").astype(object)
     directions: dict[tuple[int, int], tuple[np.ndarray, float]] = {}
-    lengths: dict[tuple[int, int], tuple[float, float]] = {}
+    lengths: dict[tuple[int, int], float] = {}
     min_dir = math.radians(params.min_direction_sigma_deg)
     for e in evidence:
         k = (c[e.j] - c[e.i]) % 4
@@ -354,7 +340,7 @@ def geometric_pose_graph(
             continue
         directions[(e.i, e.j)] = (rot2(yaws[e.i]) @ e.directions[k], max(float(e.direction_std[k]), min_dir))
         if math.isfinite(e.lengths[k]):
-            lengths[(e.i, e.j)] = (float(e.lengths[k]), params.length_rel_sigma * e.lengths[k] + params.length_sigma_m)
+            lengths[(e.i, e.j)] = float(e.lengths[k])
     # A panorama without lines: the yaw and direction of its best matched pair's free solution.
     from ..matching.edges import pair_edge
     from .matches import DEFAULT_PARAMS
@@ -380,7 +366,7 @@ def geometric_pose_graph(
             sig = max(edge.direction_std, min_dir)
             directions[(edge.i, edge.j)] = (rot2(yaws[edge.i]) @ edge.direction, sig)
             if edge.length is not None:
-                lengths[(edge.i, edge.j)] = (edge.length, params.length_rel_sigma * edge.length + params.length_sigma_m)
+                lengths[(edge.i, edge.j)] = float(edge.length)
     # The shape of the panoramas that directions connect to the origin, then its scale.
     from ..geometry.upright import lowest_cluster
 
@@ -398,7 +384,7 @@ def geometric_pose_graph(
             return float(np.linalg.norm(shape[j] - shape[i]))
 
         # (1) the median over pairs of their floor-point length over the shape's
-        ratios = [lengths[p][0] / shape_len(*p) for p in lengths if reached[p[0]] and reached[p[1]]]
+        ratios = [lengths[p] / shape_len(*p) for p in lengths if reached[p[0]] and reached[p[1]]]
         scale = float(np.median(ratios)) if ratios else None
         if scale is None:       # (2) every pair's possible floor points at once: the lowest cluster
             pooled = [e.floor[(c[e.j] - c[e.i]) % 4] - math.log(shape_len(e.i, e.j)) for e in evidence
