@@ -140,7 +140,7 @@ def test_a_bad_choice_exits_2_with_usage_and_one_error_line():
     assert lines[0].startswith("usage: graph-covis predict ")
     assert [ln for ln in lines if "error" in ln] == [lines[-1]]
     assert lines[-1] == ("graph-covis predict: error: argument --method: invalid choice: 'ransac' "
-                         "(choose from 'graphcovis', 'greedy', 'pgo', 'matches', 'hybrid')")
+                         "(choose from 'graphcovis', 'greedy', 'pgo', 'matches', 'hybrid', 'geometric')")
 
 
 @pytest.mark.parametrize("argv,expect", [
