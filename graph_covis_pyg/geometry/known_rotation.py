@@ -103,7 +103,7 @@ def positions_from_directions(
     anchor: int = 0,
     kernel: float = 2.0,
     iterations: int = 10,
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     r"""The shape ``[N, 2]`` of a group whose yaws are known, from baseline directions in the
     group's frame (translation averaging), up to scale.
 
@@ -124,16 +124,17 @@ def positions_from_directions(
         iterations: reweighting rounds.
 
     Returns:
-        ``[N, 2]`` positions, arbitrary scale.
+        ``(positions [N, 2], reached [N] bool)``: arbitrary scale, the anchor at the origin;
+        ``reached`` marks the panoramas that directions connect to the anchor.
     """
     from scipy.optimize import lsq_linear
 
     import networkx as nx
 
-    out = np.zeros((n, 2))
+    out, reached = np.zeros((n, 2)), np.zeros(n, dtype=bool)
     graph = nx.Graph(list(directions))
     if anchor not in graph:
-        return out
+        return out, reached
     comp = sorted(nx.node_connected_component(graph, anchor))
     pairs = [p for p in directions if p[0] in comp and p[1] in comp]
     free = [k for k in comp if k != anchor]
@@ -161,8 +162,6 @@ def positions_from_directions(
         if np.allclose(new, weights, atol=1e-4):
             break
         weights = new
-    idx = {k: c for c, k in enumerate(comp)}
-    p = np.zeros((len(comp), 2))
-    p[[idx[k] for k in free]] = x[:nx_].reshape(-1, 2)
-    out[comp] = p
-    return out
+    out[free] = x[:nx_].reshape(-1, 2)
+    reached[comp] = True
+    return out, reached

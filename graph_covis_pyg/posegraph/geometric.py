@@ -31,6 +31,7 @@ import numpy as np
 
 from ..geometry.frames import rot2, se2_compose, se2_inverse, wrap_angle
 from ..geometry.known_rotation import positions_from_directions
+from ..geometry.manhattan import QUARTER
 from .origin import check_origin, in_origin_frame
 
 if TYPE_CHECKING:
@@ -40,7 +41,6 @@ if TYPE_CHECKING:
 __all__ = ["GeometricParams", "DEFAULT_GEOMETRIC", "PairEvidence", "GeometricInfo",
            "pair_evidence", "choose_rotations", "geometric_pose_graph", "ROTATION_CUES", "POSITION_CUES"]
 
-QUARTER = 0.5 * math.pi
 #: What fixed a panorama's yaw: ``"lines+matches"`` (its lines, and a pair's inliers chose the
 #: hypothesis by a margin), ``"lines+model"`` (its lines, the hypothesis the learned model's
 #: relative yaws chose), ``"matches"`` (no Manhattan yaw: the yaw of a matched pair's free
@@ -370,14 +370,7 @@ def geometric_pose_graph(
     # The shape of the panoramas that directions connect to the origin, then its scale.
     from ..geometry.upright import lowest_cluster
 
-    shape = positions_from_directions(n, directions, anchor=origin, kernel=params.kernel)
-    reached = np.zeros(n, dtype=bool)
-    if directions:
-        import networkx as nx
-
-        g = nx.Graph(list(directions))
-        if origin in g:
-            reached[list(nx.node_connected_component(g, origin))] = True
+    shape, reached = positions_from_directions(n, directions, anchor=origin, kernel=params.kernel)
     scale_cue = "model"
     if reached.sum() >= 2:
         def shape_len(i: int, j: int) -> float:
