@@ -9,9 +9,11 @@ Two views of it:
   (``is_manhattan``), those the ``auto`` snap uses, and the share of panoramas flagged.
 
 It reads real ZInD (default: the public sample tour beside the repository, each image resized to
-every ``--widths`` value no wider than itself) and the benchmark's synthetic test homes
-(``--synthetic-widths``, both render styles; rendered into ``benchmarks/data`` as
-``python -m benchmarks.zind`` does). Synthetic spaces with a wall off the room's two axes
+every ``--widths`` value no wider than itself) with the default settings (views of 512 px, for
+photographs) and the benchmark's synthetic test homes (``--synthetic-widths``, both render
+styles; rendered into ``benchmarks/data`` as ``python -m benchmarks.zind`` does; ``--split val``
+for the val homes) with :data:`~graph_covis_pyg.geometry.manhattan.RENDER_PARAMS` (views at the
+render's own pixel density); ``--view-size`` sets one view size for all. Synthetic spaces with a wall off the room's two axes
 (chamfered or angled walls) are reported apart from the axis-aligned ones. The per-panorama cost is
 the wall time of :func:`~graph_covis_pyg.geometry.manhattan.manhattan_yaw` on one core.
 
@@ -19,6 +21,7 @@ Usage::
 
     python -m benchmarks.manhattan                        # sample tour + synthetic test homes
     python -m benchmarks.manhattan --synthetic-widths ""  # the sample tour only
+    python -m benchmarks.manhattan --split val --view-size 512 --widths ""   # val homes, 512 px views
 
 prints one table and writes ``--out`` (default ``benchmarks/manhattan_results/manhattan.json``).
 The thresholds of :class:`~graph_covis_pyg.geometry.manhattan.ManhattanParams` were set on
@@ -35,10 +38,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from benchmarks.zind_inputs import (DEFAULT_DATA_DIR, DEFAULT_HOMES, DEFAULT_SEED, STYLES, load_eval_spaces,
+from benchmarks.zind_inputs import (DEFAULT_DATA_DIR, DEFAULT_HOMES, DEFAULT_SEED, SPLITS, STYLES, load_eval_spaces,
                                     prepare_synthetic)
 from graph_covis_pyg.cli_types import positive_int
-from graph_covis_pyg.geometry.manhattan import ManhattanParams, mean_mod90, wrap_mod90
+from graph_covis_pyg.geometry.manhattan import RENDER_PARAMS, ManhattanParams, mean_mod90, wrap_mod90
 from graph_covis_pyg.io import atomic_write_json
 from graph_covis_pyg.testing import zind_sample_root
 
@@ -80,7 +83,7 @@ def is_axis_aligned(walls: np.ndarray, tol_deg: float = 2.0) -> bool:
 
 
 def evaluate_spaces(spaces: Sequence[Any], width: int, max_panos: int | None = None,
-                    progress: bool = True) -> dict[str, dict[str, Any]]:
+                    progress: bool = True, params: ManhattanParams = ManhattanParams()) -> dict[str, dict[str, Any]]:
     """Pair errors of ``spaces`` read at ``width`` pixels, split into ``axis-aligned`` spaces
     (every wall along one of two perpendicular axes, :func:`is_axis_aligned`) and ``off-axis``
     ones (chamfered or angled walls); each entry holds the summary of :func:`_summary` and the
@@ -102,7 +105,7 @@ def evaluate_spaces(spaces: Sequence[Any], width: int, max_panos: int | None = N
         for pano in space.panos:
             img = load_pano(pano.image_path, width // 2)      # [3, H, 2H], as predict reads it
             t0 = time.perf_counter()
-            answers.append(manhattan_yaw(img))
+            answers.append(manhattan_yaw(img, params))
             groups[kind]["seconds"].append(time.perf_counter() - t0)
             bar.update()
         budget -= len(space.panos)
@@ -128,14 +131,15 @@ def _summary(g: dict[str, list]) -> dict[str, Any]:
 
 
 def _row(name: str, width: int, kind: str, s: dict[str, Any]) -> str:
+    """One table line; ``s`` holds :func:`_summary`'s figures and the ``view_size``."""
     pct = lambda v: "-" if v is None else f"{100 * v:.1f}%"  # noqa: E731
     med = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
-    return (f"{name:<22} {width:>5} {kind:<12} {s['pairs']:>6} {pct(s['within_1']):>8} {pct(s['within_5']):>8} "
+    return (f"{name:<22} {width:>5} {s['view_size']:>5} {kind:<12} {s['pairs']:>6} {pct(s['within_1']):>8} {pct(s['within_5']):>8} "
             f"{med(s['median_deg']):>7} {pct(s['panos_flagged']):>8} {s['flagged_pairs']:>6} "
             f"{pct(s['flagged_within_1']):>8} {med(s['flagged_median_deg']):>7} {s['seconds_per_pano']:>6.2f}")
 
 
-HEADER = (f"{'data':<22} {'width':>5} {'spaces':<12} {'pairs':>6} {'<=1°':>8} {'<=5°':>8} {'median':>7} "
+HEADER = (f"{'data':<22} {'width':>5} {'views':>5} {'spaces':<12} {'pairs':>6} {'<=1°':>8} {'<=5°':>8} {'median':>7} "
           f"{'flagged':>8} {'fpairs':>6} {'f <=1°':>8} {'fmedian':>7} {'s/pano':>6}")
 
 
@@ -149,6 +153,15 @@ def _widths(text: str) -> list[int]:
     return values
 
 
+def _view_size(text: str) -> ManhattanParams:
+    if text == "native":
+        return RENDER_PARAMS
+    try:
+        return ManhattanParams(view_size=int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'native' or a whole number of pixels in 32..4096, got {text!r}")
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m benchmarks.manhattan",
                                 description="Accuracy and cost of the Manhattan yaw from line segments, "
@@ -160,6 +173,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                    help="widths the real images are read at (default: '2048 1024')")
     p.add_argument("--synthetic-widths", type=_widths, default=[1024, 512, 256], metavar="'W ...'",
                    help="render widths of the synthetic test homes (default: '1024 512 256'; '' for none)")
+    p.add_argument("--split", choices=SPLITS, default="test", help="synthetic homes read (default: test)")
+    p.add_argument("--view-size", type=_view_size, default=None, metavar="N|native",
+                   help="side of the perspective views for every image: pixels, or 'native' (the panorama's own "
+                        "density); default: 512 for the real images, native for the renders")
     p.add_argument("--styles", nargs="+", choices=STYLES, default=list(STYLES), help="synthetic render styles")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"synthetic dataset seed (default: {DEFAULT_SEED})")
     p.add_argument("--homes", type=positive_int, default=DEFAULT_HOMES,
@@ -190,17 +207,21 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         spaces, _ = load_eval_spaces(root, min_panos=2)
         native = min(check_pano_image(p.image_path)[0] for s in spaces for p in s.panos)
+        photo = args.view_size or ManhattanParams()
         for w in [w for w in args.widths if w <= native]:
-            for kind, s in evaluate_spaces(spaces, w, progress=progress).items():
-                results.append({"data": f"real {root.name}", "width": w, "spaces": kind, **s})
+            for kind, s in evaluate_spaces(spaces, w, progress=progress, params=photo).items():
+                results.append({"data": f"real {root.name}", "width": w, "spaces": kind,
+                                "view_size": photo.size_for(w), **s})
     else:
         print(f"no real ZInD at {root}: synthetic homes only", file=sys.stderr)
     for style in args.styles:
         for w in args.synthetic_widths:
-            folder = prepare_synthetic(args.data_dir, args.seed, args.homes, w, progress, "test", style)
-            spaces, _ = load_eval_spaces(folder, min_panos=2)
-            for kind, s in evaluate_spaces(spaces, w, args.max_panos, progress).items():
-                results.append({"data": f"synthetic {style}", "width": w, "spaces": kind, **s})
+            folder = prepare_synthetic(args.data_dir, args.seed, args.homes, w, progress, args.split, style)
+            spaces, _ = load_eval_spaces(folder, min_panos=2, split=args.split)
+            render = args.view_size or RENDER_PARAMS
+            for kind, s in evaluate_spaces(spaces, w, args.max_panos, progress, render).items():
+                results.append({"data": f"synthetic {style} {args.split}", "width": w, "spaces": kind,
+                                "view_size": render.size_for(w), **s})
     print("\nRelative yaw modulo 90° of every pair of one space (<=: share of pairs within; flagged: share of "
           "panoramas that pass the thresholds; f: flagged pairs only)\n")
     print(HEADER)
@@ -208,6 +229,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(_row(r["data"], r["width"], r["spaces"], r))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(args.out, {"params": dataclasses.asdict(ManhattanParams()), "cv2": cv2.__version__,
+                                 "split": args.split,
                                  "results": results}, indent=1)
     print(f"\nwrote {args.out}")
     return 0

@@ -98,13 +98,13 @@ from benchmarks.zind_inputs import (
     log,
     manhattan_cache_dir,
     manhattan_files,
+    manhattan_params,
     num_columns,
     prepare_synthetic,
     trained_render,
 )
 from benchmarks.zind_eval import SCORE_COLUMNS, evaluate, results_markdown
 from graph_covis_pyg.cli_types import int_at_least, positive_int
-from graph_covis_pyg.geometry.manhattan import ManhattanParams
 from graph_covis_pyg.io import atomic_write_text
 from graph_covis_pyg.posegraph.snap import MANHATTAN_MODES
 from graph_covis_pyg.publish import clean_stale_publish, new_staging, publish
@@ -412,11 +412,12 @@ def run(args: argparse.Namespace) -> int:
     manhattan_file = None
     if args.manhattan != "off":
         manhattan_file = manhattan_files(data_root, data_config, args, progress)
-        config["manhattan"] = {"mode": args.manhattan, "params": dataclasses.asdict(ManhattanParams()),
+        config["manhattan"] = {"mode": args.manhattan, "params": dataclasses.asdict(manhattan_params(args)),
                                "width": MANHATTAN_RENDER_WIDTH if args.zind_root is None else "the image files'"}
     records, results = evaluate(dataset, models, progress, origins=args.origins, matcher=matcher,
                                 manhattan=args.manhattan, manhattan_file=manhattan_file,
-                                manhattan_cache=manhattan_cache_dir(), workers=MANHATTAN_WORKERS)
+                                manhattan_cache=manhattan_cache_dir(), workers=MANHATTAN_WORKERS,
+                                manhattan_params=manhattan_params(args) if args.manhattan != "off" else None)
 
     # 4. tables, differences, reference rows
     tables = build_tables(records, paper=args.zind_root is not None)

@@ -40,7 +40,7 @@ class GroupResult:
 def evaluate(
     dataset: Any, models: dict[str, Any], progress: bool = True, origins: str = "select", matcher: Any = None,
     manhattan: str = "off", manhattan_file: Callable[[Path], Path] | None = None,
-    manhattan_cache: Path | None = None, workers: int = 1,
+    manhattan_cache: Path | None = None, workers: int = 1, manhattan_params: Any = None,
 ) -> tuple[list[dict], list[GroupResult]]:
     r"""Run the methods on every group of an eval-mode ``GroupDataset``.
 
@@ -57,8 +57,9 @@ def evaluate(
     With ``manhattan`` ``"auto"`` or ``"on"`` every method also runs snapped to the panoramas'
     Manhattan yaws (``<method>+manhattan``, :mod:`graph_covis_pyg.posegraph.snap`), read from
     ``manhattan_file(image_path)`` (default: the image itself; the synthetic benchmark passes a
-    finer render of the same panorama), all detected first with ``workers`` processes and kept in
-    ``manhattan_cache``. Every record holds ``rre_deg``, the pairs' relative rotation errors.
+    finer render of the same panorama) with ``manhattan_params`` (a
+    :class:`~graph_covis_pyg.geometry.manhattan.ManhattanParams`; default: its defaults), all
+    detected first with ``workers`` processes and kept in ``manhattan_cache``. Every record holds ``rre_deg``, the pairs' relative rotation errors.
 
     Returns:
         ``(records, results)``: :func:`benchmarks.records.make_record` dicts (method-major per
@@ -80,7 +81,8 @@ def evaluate(
         files = list(dict.fromkeys(to_file(dataset.spaces[spec.space].panos[p].image_path)
                                    for spec in dataset.groups for p in spec.panos))
         log(f"Manhattan yaws of {len(files)} panoramas ({workers} processes; cached in {manhattan_cache})")
-        manhattan_of_files(files, manhattan_memo, cache_dir=manhattan_cache, workers=workers, progress=progress)
+        manhattan_of_files(files, manhattan_memo, cache_dir=manhattan_cache, workers=workers, progress=progress,
+                           **({} if manhattan_params is None else {"params": manhattan_params}))
     records: list[dict] = []
     results: list[GroupResult] = []
     space_scores: dict[int, np.ndarray] = {}
@@ -143,7 +145,8 @@ def results_markdown(
         mh = config["manhattan"]
         lines[-1] += "  "
         lines.append(f"Rows `+ Manhattan`: the method's yaws snapped to each panorama's Manhattan yaw from line "
-                     f"segments (`--manhattan {mh['mode']}`, read from {mh['width']} px wide images), positions "
+                     f"segments (`--manhattan {mh['mode']}`, read from {mh['width']} px wide images, perspective "
+                     f"views of {mh['params']['view_size'] or 'width / 4'} px), positions "
                      "solved again from the method's relative translations.")
     if config["graphcovis_origins"] != "select":
         lines[-1] += "  "

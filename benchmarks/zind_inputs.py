@@ -15,7 +15,7 @@ from graph_covis_pyg.weights import shipped_checkpoint
 
 __all__ = ["BenchmarkError", "log", "checkpoint_paths", "load_models", "trained_render", "leakage_warning",
            "image_height", "num_columns", "synthetic_folder", "synthetic_homes_ready", "write_synthetic_homes",
-           "prepare_synthetic", "load_eval_spaces", "MANHATTAN_RENDER_WIDTH", "MANHATTAN_WORKERS", "manhattan_files",
+           "prepare_synthetic", "load_eval_spaces", "MANHATTAN_RENDER_WIDTH", "MANHATTAN_WORKERS", "manhattan_files", "manhattan_params",
            "manhattan_cache_dir"]
 
 HERE = Path(__file__).resolve().parent
@@ -307,6 +307,15 @@ def manhattan_files(root: Path, data_config: dict[str, Any], args: Any, progress
                              data_config["style"])
     base = Path(root).resolve()
     return lambda p: fine / Path(p).resolve().relative_to(base)
+
+
+def manhattan_params(args: Any) -> Any:
+    """The line detector's settings: the defaults (for photographs) on real ZInD, views at the
+    render's own pixel density on the synthetic homes
+    (:data:`graph_covis_pyg.geometry.manhattan.RENDER_PARAMS`)."""
+    from graph_covis_pyg.geometry.manhattan import RENDER_PARAMS, ManhattanParams
+
+    return ManhattanParams() if args.zind_root is not None else RENDER_PARAMS
 
 
 def manhattan_cache_dir() -> Path:

@@ -37,7 +37,7 @@ import numpy as np
 
 from .frames import pixels_from_bearings, wrap_angle
 
-__all__ = ["ManhattanParams", "ManhattanYaw", "LineSegments", "line_segments", "manhattan_yaw", "snap_yaws",
+__all__ = ["RENDER_PARAMS", "ManhattanParams", "ManhattanYaw", "LineSegments", "line_segments", "manhattan_yaw", "snap_yaws",
            "mean_mod90", "wrap_mod90",
            "require_cv2"]
 
@@ -61,8 +61,9 @@ class ManhattanParams:
     """Settings of :func:`manhattan_yaw` (angles in degrees).
 
     Args:
-        view_size: side of each perspective view in pixels; ``None``: ``W / 4`` of the panorama,
-            clipped to ``[128, 512]`` (default: 512).
+        view_size: side of each perspective view in pixels; ``None``: ``W / 4`` of the panorama
+            (its own pixel density), clipped to ``[128, 512]`` (default: 512, the density of a
+            2048-wide panorama, for photographs of any size; :data:`RENDER_PARAMS` for renders).
         fov_deg: field of view of each view (default: 90).
         views: ``(pitch_deg, count)`` rings of views, evenly spaced in azimuth
             (default: 8 at 0°, 4 at +40° and 4 at -40°).
@@ -123,6 +124,13 @@ class ManhattanParams:
         if self.view_size is not None:
             return int(self.view_size)
         return int(min(512, max(128, width // 4)))
+
+
+#: Settings for rendered panoramas (the synthetic homes): views at the panorama's own pixel
+#: density. A render's edges are sharp, so upsampled views add nothing but cost; a photograph's
+#: edges are blurred, and the upsampled views of the default suit them better (docs/manhattan.md,
+#: "Resolution").
+RENDER_PARAMS = ManhattanParams(view_size=None)
 
 
 @dataclass(frozen=True)

@@ -7,12 +7,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from benchmarks.manhattan import is_axis_aligned, main, pair_errors  # noqa: E402
+from benchmarks.manhattan import is_axis_aligned, main, pair_errors, parse_args  # noqa: E402
 from graph_covis_pyg.geometry.manhattan import ManhattanYaw  # noqa: E402
 
 
@@ -62,8 +63,24 @@ def test_a_small_synthetic_run_writes_its_table(tmp_path, capsys, monkeypatch):
     printed = capsys.readouterr()
     res = json.loads(out.read_text())
     assert res["params"]["min_confidence"] > 0 and res["results"]
+    assert res["split"] == "test"
     for r in res["results"]:
-        assert r["data"] == "synthetic basic" and r["width"] == 256 and r["spaces"] in ("axis-aligned", "off-axis")
+        assert r["data"] == "synthetic basic test" and r["width"] == 256 and r["view_size"] == 128  # native, clipped
+        assert r["width"] == 256 and r["spaces"] in ("axis-aligned", "off-axis")
         assert 0 < r["panos"] <= 12 and r["pairs"] >= 1 and 0.0 <= r["within_1"] <= r["within_5"] <= 1.0
         assert r["seconds_per_pano"] > 0
     assert "synthetic basic" in printed.out and "no real ZInD" in printed.err
+
+
+def test_view_size_option():
+    """``--view-size`` takes pixels or ``native`` and refuses anything else (exit 2)."""
+    from graph_covis_pyg.geometry.manhattan import RENDER_PARAMS
+
+    assert parse_args([]).view_size is None                       # each source its own setting
+    assert parse_args(["--view-size", "native"]).view_size == RENDER_PARAMS
+    assert parse_args(["--view-size", "384"]).view_size.size_for(2048) == 384
+    for bad in ("big", "8"):
+        with pytest.raises(SystemExit) as e:
+            parse_args(["--view-size", bad])
+        assert e.value.code == 2
+    assert parse_args(["--split", "val"]).split == "val"

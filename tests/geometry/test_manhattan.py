@@ -10,6 +10,7 @@ import pytest
 
 from graph_covis_pyg.geometry.frames import wrap_angle
 from graph_covis_pyg.geometry.manhattan import (
+    RENDER_PARAMS,
     ManhattanParams,
     ManhattanYaw,
     line_segments,
@@ -37,14 +38,16 @@ def _rendered_spaces(style: str, width: int = 1024, index: int = 0):
         yield space, [(images[names[k]], float(space.poses[k][2])) for k in range(space.num_panos)]
 
 
+@pytest.mark.parametrize("params", [ManhattanParams(), RENDER_PARAMS], ids=["photo-views", "render-views"])
 @pytest.mark.parametrize("style", ["basic", "real"])
-def test_synthetic_relative_yaw_within_one_degree(style: str) -> None:
+def test_synthetic_relative_yaw_within_one_degree(style: str, params: ManhattanParams) -> None:
     """Renders of one synthetic home (Manhattan and chamfered spaces): every pair of panoramas
-    of a space that are both answered Manhattan has the true relative yaw modulo 90° to 1°."""
+    of a space that are both answered Manhattan has the true relative yaw modulo 90° to 1°,
+    with the default 512 px views and with the renders' own pixel density."""
     errors, flagged, total, chamfered = [], 0, 0, 0
     for space, panos in _rendered_spaces(style):
         chamfered += "chamfer" in space.shape
-        found = [(manhattan_yaw(img), yaw) for img, yaw in panos]
+        found = [(manhattan_yaw(img, params), yaw) for img, yaw in panos]
         for m, _ in found:
             assert 0.0 <= m.confidence <= 1.0 and 0.0 <= m.second_ratio <= 1.0
             assert -math.pi / 4 <= m.yaw < math.pi / 4
@@ -56,6 +59,13 @@ def test_synthetic_relative_yaw_within_one_degree(style: str) -> None:
     assert chamfered >= 1, "home 0 of seed 77 should hold a chamfered space"
     assert flagged >= total // 2, f"only {flagged}/{total} panoramas answered Manhattan"
     assert len(errors) >= 5 and max(errors) < 1.0, f"relative yaw errors (deg): {sorted(errors)[-5:]}"
+
+
+def test_render_views_follow_the_panorama_density() -> None:
+    """The renders' views are W / 4 pixels (one view pixel per panorama pixel), clipped to
+    [128, 512]; the default views are 512 px whatever the width."""
+    assert [RENDER_PARAMS.size_for(w) for w in (256, 1024, 2048, 4096)] == [128, 256, 512, 512]
+    assert {ManhattanParams().size_for(w) for w in (256, 1024, 2048)} == {512}
 
 
 def test_rolling_a_panorama_moves_its_yaw() -> None:
