@@ -703,8 +703,11 @@ def solve_direction_known_yaw(
         if np.array_equal(new, inl):
             break
         inl = new
-    else:
+    else:       # no fixed point: the inliers of the last fit (all in front, residuals finite)
         phi, var = fit(phi, inl)
+        inl = residuals(phi) < th
+        if inl.sum() < min_inliers:
+            return None
     if not math.isfinite(var):
         return None
     if (_depths(yaw, phi, a, b_own)[2] < th).sum() >= 0.8 * inl.sum():

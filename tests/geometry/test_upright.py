@@ -281,3 +281,20 @@ def test_direction_known_yaw_degenerate_inputs() -> None:
     assert solve_direction_known_yaw(f, f, 0.0) is None                 # a pure rotation: no baseline
     with pytest.raises(ValueError, match="threshold_deg"):
         solve_direction_known_yaw(f, f, 0.0, threshold_deg=0.0)
+
+
+def test_direction_known_yaw_without_a_fixed_point_reports_the_last_fits_inliers() -> None:
+    """Matches of a synthetic test-home pair (ALIKED + LightGlue on 1024 px renders, one wrong
+    hypothesis) whose inlier set still changes after the last re-fit: the inliers reported are
+    those of the final direction, so their residuals and ``residual_rms`` are finite (once an
+    infinite ``residual_rms`` reached ``floor_scale_candidates`` and stopped the benchmark)."""
+    from pathlib import Path
+
+    from graph_covis_pyg.geometry.upright import floor_scale_candidates
+
+    d = np.load(Path(__file__).parent / "fixtures" / "known_yaw_no_fixed_point.npz")
+    pose = solve_direction_known_yaw(d["f_i"], d["f_j"], float(d["yaw"]), threshold_deg=1.0, min_inliers=10)
+    assert pose is not None and pose.num_inliers >= 10
+    assert math.isfinite(pose.residual_rms) and pose.residual_rms < math.radians(1.0)
+    assert math.isfinite(pose.direction_std)
+    floor_scale_candidates(d["f_i"], d["f_j"], pose, 1.5, 1.5)       # raised before
