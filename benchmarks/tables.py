@@ -254,7 +254,8 @@ def matching_summary(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[str
         "matches_fully_connected", "matches_fully_connected_share"}}``, plus with ``geometric``
         records ``"geometric_rotation"`` (cue -> share of panoramas), ``"geometric_position_matches"``
         (share of panoramas placed by matches), ``"geometric_scale_floor"`` (share of groups whose
-        scale came from floor points) and ``"geometric_rre_within_2deg"`` (share of pairs); empty
+        scale came from floor points), ``"geometric_model_trusted"`` (share of panoramas where the
+        learned model agreed with the lines and was trusted) and ``"geometric_rre_within_2deg"`` (share of pairs); empty
         without those records.
     """
     out: dict[str, dict[str, Any]] = {}
@@ -276,11 +277,13 @@ def matching_summary(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[str
         if gsel:
             rot = [c for r in gsel for c in r.get("rotation_cue", [])]
             pos = [c for r in gsel for c in r.get("position_cue", [])]
+            trust = [bool(t) for r in gsel for t in r.get("model_trusted", [])]
             rre = np.concatenate([np.asarray(r.get("rre_deg", []), dtype=np.float64) for r in gsel])
             row.update({"groups": len(sel) or len(gsel),
                         "geometric_rotation": {c: rot.count(c) / len(rot) for c in sorted(set(rot))} if rot else {},
                         "geometric_position_matches": pos.count("matches") / len(pos) if pos else 0.0,
                         "geometric_scale_floor": sum(r.get("scale_cue") == "floor" for r in gsel) / len(gsel),
+                        "geometric_model_trusted": sum(trust) / len(trust) if trust else 0.0,
                         "geometric_rre_within_2deg": float(np.mean(rre < 2.0)) if len(rre) else 0.0})
         out[str(key)] = row
     return out
@@ -296,13 +299,14 @@ def format_matching_summary(summary: Mapping[str, Mapping[str, Any]], markdown: 
              f"{v['matches_fully_connected']} ({100 * v['matches_fully_connected_share']:.0f}%)"]
             for k, v in summary.items()]
     if any("geometric_rotation" in v for v in summary.values()):
-        head += ["Geometric: yaw by lines+matches / lines+model / other", "placed by matches", "scale from floor",
-                 "pairs RRE < 2°"]
+        head += ["Geometric: yaw by lines+matches / lines+model / other", "model trusted", "placed by matches",
+                 "scale from floor", "pairs RRE < 2°"]
         for row, v in zip(body, summary.values()):
             rot = v.get("geometric_rotation", {})
-            other = 1.0 - rot.get("lines+matches", 0.0) - rot.get("lines+model", 0.0)
+            other = max(1.0 - rot.get("lines+matches", 0.0) - rot.get("lines+model", 0.0), 0.0)
             row += [f"{100 * rot.get('lines+matches', 0.0):.0f}% / {100 * rot.get('lines+model', 0.0):.0f}% / "
-                    f"{100 * other:.0f}%", f"{100 * v.get('geometric_position_matches', 0.0):.0f}%",
+                    f"{100 * other:.0f}%", f"{100 * v.get('geometric_model_trusted', 0.0):.0f}%",
+                    f"{100 * v.get('geometric_position_matches', 0.0):.0f}%",
                     f"{100 * v.get('geometric_scale_floor', 0.0):.0f}%",
                     f"{100 * v.get('geometric_rre_within_2deg', 0.0):.0f}%"]
     title = "Share of groups where feature matching contributed"

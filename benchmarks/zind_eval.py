@@ -145,7 +145,9 @@ def results_markdown(
         mh = config["manhattan"]
         lines[-1] += "  "
         lines.append(f"Rows `+ Manhattan`: the method's yaws snapped to each panorama's Manhattan yaw from line "
-                     f"segments (`--manhattan {mh['mode']}`, read from {mh['width']} px wide images, perspective "
+                     f"segments (`--manhattan {mh['mode']}`, read from "
+                     + (f"{mh['width']} px wide images" if isinstance(mh["width"], int) else "the image files")
+                     + ", perspective "
                      f"views of {mh['params']['view_size'] or 'width / 4'} px), positions "
                      "solved again from the method's relative translations.")
     if config["graphcovis_origins"] != "select":

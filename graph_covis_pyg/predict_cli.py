@@ -259,9 +259,10 @@ def prediction_to_dict(
     ``matching`` for ``matches`` / ``hybrid`` / ``geometric`` (the pairs whose match factors or
     directions were used, ``matching_contributed``; ``connected`` for ``matches`` and
     ``geometric``; ``scale_cue`` for ``geometric``, ``"floor"`` or ``"model"``). ``geometric``
-    poses carry ``cues: {rotation, position, yaw_mod90_deg}``, what fixed each pose
+    poses carry ``cues: {rotation, position, model_trusted, yaw_mod90_deg}``, what fixed each pose
     (:data:`~graph_covis_pyg.posegraph.geometric.ROTATION_CUES`,
-    :data:`~graph_covis_pyg.posegraph.geometric.POSITION_CUES`). With the Manhattan snap (method
+    :data:`~graph_covis_pyg.posegraph.geometric.POSITION_CUES`; ``model_trusted``: the learned model
+    agreed with the lines and was trusted). With the Manhattan snap (method
     ``<name>+manhattan``) each pose carries ``manhattan: {yaw_mod90_deg, confidence,
     is_manhattan, snapped}`` (``yaw_mod90_deg`` ``null`` where no horizontal line was found).
     ``checkpoint`` is ``null`` for ``matches``."""
@@ -297,9 +298,10 @@ def prediction_to_dict(
         if cues is not None:            # the geometric solver: what fixed each pose
             record["matching"]["scale_cue"] = info.scale
             answers = pred.manhattan or [None] * len(poses)
-            for pose, rot, pos, m in zip(poses, info.rotation, info.position, answers):
+            trusted = list(info.trusted) or [False] * len(poses)
+            for pose, rot, pos, m, t in zip(poses, info.rotation, info.position, answers, trusted):
                 finite = m is not None and bool(np.isfinite(m.yaw))
-                pose["cues"] = {"rotation": rot, "position": pos,
+                pose["cues"] = {"rotation": rot, "position": pos, "model_trusted": bool(t),
                                 "yaw_mod90_deg": float(np.degrees(m.yaw)) if finite else None}
     return record
 
@@ -335,6 +337,9 @@ def format_prediction(record: dict[str, Any]) -> str:
             lines.append("what fixed each pose (rotation / position): "
                          + ", ".join(f"{k}: {c['rotation']} / {c['position']}" for k, c in enumerate(cues) if c)
                          + f"; metric scale from {'floor points' if info.get('scale_cue') == 'floor' else 'the model'}")
+            trusted = [str(k) for k, c in enumerate(cues) if c and c.get("model_trusted")]
+            if trusted:
+                lines.append(f"the model agreed with the lines of {', '.join(trusted)} and was trusted there")
         elif "connected" in info and not all(info["connected"]):
             lines.append("not connected to the origin by matches (placed at the origin): "
                          + ", ".join(str(k) for k, c in enumerate(info["connected"]) if not c))

@@ -447,6 +447,7 @@ def test_predict_matches_and_hybrid_write_json_and_plot(work, monkeypatch, capsy
 
     for p in rec["poses"]:
         assert p["cues"]["rotation"] in ROTATION_CUES and p["cues"]["position"] in POSITION_CUES
+        assert isinstance(p["cues"]["model_trusted"], bool)
     assert "what fixed each pose (rotation / position):" in out.out
 
 

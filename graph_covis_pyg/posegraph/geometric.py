@@ -38,7 +38,7 @@ if TYPE_CHECKING:
     from ..geometry.manhattan import ManhattanYaw
     from ..matching.match import PairMatches
 
-__all__ = ["GeometricParams", "DEFAULT_GEOMETRIC", "PairEvidence", "GeometricInfo",
+__all__ = ["GeometricParams", "DEFAULT_GEOMETRIC", "PairEvidence", "GeometricInfo", "trusted_panoramas",
            "pair_evidence", "choose_rotations", "geometric_pose_graph", "ROTATION_CUES", "POSITION_CUES"]
 
 #: What fixed a panorama's yaw: ``"lines+matches"`` (its lines, and a pair's inliers chose the
@@ -72,6 +72,17 @@ class GeometricParams:
         min_covis: a panorama no direction reaches is placed from the model's relative
             translations to the placed ones, weighted by their co-visibility, at least this.
         kernel: Cauchy kernel width (whitened units) of every factor.
+        trust_deg, trust_min, trusted_weight: trust in the learned model where it agrees with
+            the lines (off by default, ``trust_min=0``). A panorama's model yaw agrees when it
+            lies within ``trust_deg`` of one of its line hypotheses in the group's consensus wall
+            angle (the ``auto`` snap's rule, :func:`~graph_covis_pyg.geometry.manhattan.snap_yaws`);
+            with at least ``trust_min`` agreeing panoramas the prior of every pair of agreeing
+            panoramas weighs ``trusted_weight`` inliers instead of ``prior_weight``, and where
+            every panorama of the group agrees the model's relative translations place them too
+            (the Manhattan snap's positions). Agreement modulo 90° cannot see a wrong 90° choice:
+            a model trained on Manhattan homes agrees with the lines on real photographs too while
+            it is near chance there, so turn trust on (e.g. ``trust_min=2``) only for a model that
+            reads the photographs, such as one trained on real ZInD (docs/geometric.md).
     """
 
     threshold_deg: float = 1.0
@@ -84,6 +95,9 @@ class GeometricParams:
     floor_min_points: int = 5
     min_covis: float = 0.1
     kernel: float = 2.0
+    trust_deg: float = 15.0
+    trust_min: int = 0
+    trusted_weight: float = 1000.0
 
     def replace(self, **changes: Any) -> "GeometricParams":
         """A copy with ``changes`` (:func:`dataclasses.replace`)."""
@@ -158,8 +172,10 @@ def pair_evidence(m: "PairMatches", yaw_i: float, yaw_j: float, camera_height_i:
 
 
 def _pair_scores(n: int, evidence: Sequence[PairEvidence], prior_yaw: np.ndarray | None, covis: np.ndarray | None,
-                 base: np.ndarray, params: GeometricParams) -> dict[tuple[int, int], np.ndarray]:
-    """``{(i, j): [4] score of hypotheses k = c_j - c_i}`` for ``i < j``."""
+                 base: np.ndarray, params: GeometricParams,
+                 trusted: np.ndarray | None = None) -> dict[tuple[int, int], np.ndarray]:
+    """``{(i, j): [4] score of hypotheses k = c_j - c_i}`` for ``i < j``; the prior of a pair of
+    ``trusted`` panoramas weighs ``params.trusted_weight``."""
     scores: dict[tuple[int, int], np.ndarray] = {}
     for e in evidence:
         s = e.inliers.astype(np.float64)
@@ -167,16 +183,20 @@ def _pair_scores(n: int, evidence: Sequence[PairEvidence], prior_yaw: np.ndarray
     if prior_yaw is not None:
         for i in range(n):
             for j in range(i + 1, n):
-                c = 1.0 if covis is None else float(max(0.5 * (covis[i, j] + covis[j, i]), 0.0))
                 hyp = base[j] - base[i] + QUARTER * np.arange(4)
-                s = params.prior_weight * c * np.cos(hyp - prior_yaw[i, j])
+                if trusted is not None and trusted[i] and trusted[j]:   # one frame: co-visibility aside
+                    w = params.trusted_weight
+                else:
+                    c = 1.0 if covis is None else float(max(0.5 * (covis[i, j] + covis[j, i]), 0.0))
+                    w = params.prior_weight * c
+                s = w * np.cos(hyp - prior_yaw[i, j])
                 scores[(i, j)] = scores.get((i, j), np.zeros(4)) + s
     return scores
 
 
 def choose_rotations(n: int, manhattan_yaws: np.ndarray, evidence: Sequence[PairEvidence],
                      prior_yaw: np.ndarray | None = None, covis: np.ndarray | None = None,
-                     params: GeometricParams = DEFAULT_GEOMETRIC) -> np.ndarray:
+                     params: GeometricParams = DEFAULT_GEOMETRIC, trusted: np.ndarray | None = None) -> np.ndarray:
     """The hypothesis ``c [N]`` (0..3) of every panorama: yaw ``manhattan_yaws + c pi/2``.
 
     Maximises the summed score of every pair ``(i, j)`` under its hypothesis ``c_j - c_i``: the
@@ -191,6 +211,8 @@ def choose_rotations(n: int, manhattan_yaws: np.ndarray, evidence: Sequence[Pair
         prior_yaw: ``[N, N]`` the learned model's yaw of ``i_T_j`` (radians), or ``None``.
         covis: ``[N, N]`` the model's co-visibility in [0, 1] (weights the prior), or ``None``.
         params: the settings.
+        trusted: ``[N]`` bool, the panoramas where the model is trusted (:func:`trusted_panoramas`):
+            their pairs' prior weighs ``params.trusted_weight``; ``None``: none.
     """
     base = np.asarray(manhattan_yaws, dtype=np.float64)
     free = [k for k in range(n) if math.isfinite(base[k])]
@@ -198,7 +220,7 @@ def choose_rotations(n: int, manhattan_yaws: np.ndarray, evidence: Sequence[Pair
     if len(free) < 2:
         return c
     scores = _pair_scores(n, [e for e in evidence if e.i in free and e.j in free], prior_yaw, covis,
-                          np.nan_to_num(base), params)
+                          np.nan_to_num(base), params, trusted)
     scores = {p: s for p, s in scores.items() if p[0] in free and p[1] in free}
 
     def total(cc: np.ndarray) -> float:
@@ -224,6 +246,27 @@ def choose_rotations(n: int, manhattan_yaws: np.ndarray, evidence: Sequence[Pair
     return c
 
 
+def trusted_panoramas(model_yaws: np.ndarray, manhattan: Sequence["ManhattanYaw | None"],
+                      params: GeometricParams = DEFAULT_GEOMETRIC) -> np.ndarray:
+    """``[N]`` bool: the panoramas whose model yaw agrees with their lines to ``params.trust_deg``
+    in the group's consensus wall angle, when at least ``params.trust_min`` of them do (else
+    none; ``trust_min=0``, the default: none).
+
+    Args:
+        model_yaws: ``[N]`` the model's yaws in one frame (radians).
+        manhattan: each panorama's Manhattan answer (or ``None``).
+        params: the settings.
+    """
+    from ..geometry.manhattan import snap_yaws
+
+    n = len(manhattan)
+    if params.trust_min <= 0:
+        return np.zeros(n, dtype=bool)
+    _, agree = snap_yaws(np.asarray(model_yaws, dtype=np.float64), manhattan, max_change_deg=params.trust_deg,
+                         flagged_only=False)
+    return agree if agree.sum() >= params.trust_min else np.zeros(n, dtype=bool)
+
+
 def _with(c: np.ndarray, idx: Sequence[int], values: Sequence[int]) -> np.ndarray:
     out = c.copy()
     out[list(idx)] = list(values)
@@ -242,6 +285,8 @@ class GeometricInfo:
         hypotheses: ``[N]`` the chosen hypothesis ``c`` of each panorama.
         scale: what set the metric scale of the matched panoramas: ``"floor"`` (matched floor
             points at the camera height) or ``"model"`` (the learned model's lengths).
+        trusted: ``[N]`` whether the learned model agreed with the panorama's lines and was
+            trusted (:attr:`GeometricParams.trust_deg`).
     """
 
     rotation: list[str]
@@ -250,6 +295,7 @@ class GeometricInfo:
     floor_lengths: list[tuple[int, int]]
     hypotheses: list[int]
     scale: str = "model"
+    trusted: list[bool] = dataclasses.field(default_factory=list)
 
     @property
     def contributed(self) -> bool:
@@ -270,7 +316,8 @@ class GeometricInfo:
         """JSON fields of a benchmark record and of ``predict``'s output."""
         return {"rotation_cue": list(self.rotation), "position_cue": list(self.position),
                 "match_directions": [list(p) for p in self.directions],
-                "floor_lengths": [list(p) for p in self.floor_lengths], "scale_cue": self.scale}
+                "floor_lengths": [list(p) for p in self.floor_lengths], "scale_cue": self.scale,
+                "model_trusted": [bool(t) for t in self.trusted]}
 
 
 def geometric_pose_graph(
@@ -317,7 +364,8 @@ def geometric_pose_graph(
         evidence = [pair_evidence(pm, m_yaw[i], m_yaw[j], heights[i], heights[j], params)
                     for (i, j), pm in sorted(matches.items()) if has[i] and has[j]]
     model_rel = np.array([[se2_compose(se2_inverse(model_poses[i]), model_poses[j]) for j in range(n)] for i in range(n)])
-    c = choose_rotations(n, m_yaw, evidence, model_rel[..., 2], covis, params)
+    trusted = trusted_panoramas(model_poses[:, 2], manhattan, params)
+    c = choose_rotations(n, m_yaw, evidence, model_rel[..., 2], covis, params, trusted)
 
     # Yaws in one frame: the model's frame turned onto the Manhattan one where panoramas have lines.
     yaws = np.where(has, np.nan_to_num(m_yaw) + c * QUARTER, 0.0)
@@ -341,6 +389,12 @@ def geometric_pose_graph(
         directions[(e.i, e.j)] = (rot2(yaws[e.i]) @ e.directions[k], max(float(e.direction_std[k]), min_dir))
         if math.isfinite(e.lengths[k]):
             lengths[(e.i, e.j)] = float(e.lengths[k])
+    if has.all() and trusted.all():       # the model agrees with every panorama's lines: its positions
+        from ..geometry.known_rotation import resolve_positions
+
+        poses = resolve_positions(model_poses, wrap_angle(yaws + offset), origin=origin)
+        info = GeometricInfo(list(rot_cue), ["model"] * n, [], [], [int(v) for v in c], "model", [True] * n)
+        return in_origin_frame(poses, origin), info
     # A panorama without lines: the yaw and direction of its best matched pair's free solution.
     from ..matching.edges import pair_edge
     from .matches import DEFAULT_PARAMS
@@ -421,6 +475,7 @@ def geometric_pose_graph(
         sol = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0].reshape(-1, 2)
         xy[out_idx] = sol
     info = GeometricInfo(list(rot_cue), ["matches" if r else "model" for r in reached], sorted(directions),
-                         sorted(lengths), [int(v) for v in c], scale_cue if reached.sum() >= 2 else "model")
+                         sorted(lengths), [int(v) for v in c], scale_cue if reached.sum() >= 2 else "model",
+                         [bool(t) for t in trusted])
     world = np.concatenate([xy, yaws[:, None]], axis=1)
     return in_origin_frame(world, origin), info

@@ -450,10 +450,13 @@ def test_matching_rows_tabulate_after_the_paper_methods_and_are_counted() -> Non
     assert matching_summary([r for r in recs if r["method"] not in MATCHING_METHODS]) == {}
     # the geometric records: what fixed each pose, counted per size
     geo = [dict(r, rotation_cue=["lines+matches"] * (r["size"] - 1) + ["model"], position_cue=["matches"] * r["size"],
-                scale_cue="floor" if r["group"] == 0 else "model", rre_deg=[0.5, 3.0, 1.0][: r["size"]])
+                scale_cue="floor" if r["group"] == 0 else "model", rre_deg=[0.5, 3.0, 1.0][: r["size"]],
+                model_trusted=[r["size"] == 4] * r["size"])
            for r in recs if r["method"] == "geometric"]
     g = matching_summary(geo)
     assert g["3"]["geometric_rotation"] == {"lines+matches": 2 / 3, "model": 1 / 3}
     assert g["3"]["geometric_scale_floor"] == 0.5 and g["4"]["geometric_scale_floor"] == 0.0
     assert g["3"]["geometric_rre_within_2deg"] == 2 / 3 and g["all"]["geometric_position_matches"] == 1.0
     assert "67% / 0% / 33%" in format_matching_summary(g)
+    assert g["3"]["geometric_model_trusted"] == 0.0 and g["4"]["geometric_model_trusted"] == 1.0
+    assert g["all"]["geometric_model_trusted"] == 4 / 10       # per panorama: 4 of 3 + 3 + 4

@@ -12,10 +12,12 @@ from graph_covis_pyg.geometry.manhattan import ManhattanYaw, wrap_mod90
 from graph_covis_pyg.matching.match import PairMatches
 from graph_covis_pyg.metrics import pose_errors, relative_rotation_errors
 from graph_covis_pyg.posegraph.geometric import (GeometricParams, PairEvidence, choose_rotations,
-                                                 geometric_pose_graph, pair_evidence)
+                                                 geometric_pose_graph, pair_evidence, trusted_panoramas)
+from graph_covis_pyg.posegraph.snap import snap_poses
 from posegraph_helpers import in_frame
 
 HEIGHT = 1.5
+TRUST = GeometricParams(trust_deg=5.0, trust_min=3)      # trust on (off by default)
 # Four panoramas of a 7 m x 6 m room whose walls run along the world axes.
 WORLD = np.array([[0.0, 0.0, 0.3], [2.5, 0.8, -1.2], [1.0, 2.6, 2.4], [3.6, 2.9, 0.9]])
 
@@ -138,3 +140,43 @@ def test_choose_rotations_ignores_panoramas_without_a_yaw() -> None:
     assert choose_rotations(3, np.array([0.1, np.nan, 0.2]), []).tolist() == [0, 0, 0]
     with pytest.raises(ValueError):
         geometric_pose_graph(np.zeros((3, 3)), np.eye(3), 5, [None] * 3, {}, HEIGHT)
+
+
+def test_trusted_panoramas_need_enough_agreement_with_the_lines() -> None:
+    """The model is trusted on the panoramas whose yaw lies within ``trust_deg`` of a line
+    hypothesis (any frame), and only when at least ``trust_min`` of them agree."""
+    rng = np.random.default_rng(5)
+    mh = manhattan_of(WORLD, rng, noise_deg=0.1)
+    model = model_poses(WORLD, rng, yaw_deg=1.0, xy_m=0.1)       # in panorama 0's frame
+    assert trusted_panoramas(model[:, 2], mh, TRUST).tolist() == [True] * 4
+    off = model.copy()
+    off[3, 2] += math.radians(30.0)
+    assert trusted_panoramas(off[:, 2], mh, TRUST).tolist() == [True, True, True, False]
+    off[2, 2] -= math.radians(20.0)                              # two agree: below trust_min
+    assert not trusted_panoramas(off[:, 2], mh, TRUST).any()
+    assert trusted_panoramas(off[:, 2], mh, TRUST.replace(trust_min=2)).tolist() == [True, True, False, False]
+    assert not trusted_panoramas(model[:, 2], mh).any()          # the default: no trust
+
+
+def test_a_trusted_model_outvotes_matches_of_a_wrong_hypothesis() -> None:
+    """Matches of pair (0, 1) made under panorama 1 turned by 90° (hundreds of inliers for the
+    wrong hypothesis): a model that agrees with every panorama's lines keeps the true rotation,
+    and its positions are the Manhattan snap's; without trust the matches win."""
+    rng = np.random.default_rng(6)
+    mh = manhattan_of(WORLD, rng, noise_deg=0.1)
+    model = model_poses(WORLD, rng, yaw_deg=1.0, xy_m=0.05)
+    fake = WORLD.copy()
+    fake[1, 2] += math.pi / 2
+    matches = {(0, 1): group_matches(fake[:2], rng)[(0, 1)]}
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, matches, HEIGHT, TRUST)
+    assert np.max(relative_rotation_errors(poses, WORLD)) < 1.0
+    assert info.trusted == [True] * 4 and info.position == ["model"] * 4 and info.scale == "model"
+    assert info.to_dict()["model_trusted"] == [True] * 4
+    snapped, mask = snap_poses(model, mh, 0, "on")
+    assert mask.all()
+    np.testing.assert_allclose(poses[:, :2], snapped[:, :2], atol=0.02)
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, matches, HEIGHT)
+    assert not any(info.trusted)
+    rel = wrap_angle((poses[1, 2] - poses[0, 2]) - (WORLD[1, 2] - WORLD[0, 2]))
+    assert abs(abs(rel) - math.pi / 2) < math.radians(1.0)       # the matches' wrong hypothesis
+
