@@ -410,14 +410,15 @@ def run(args: argparse.Namespace) -> int:
         log(f"feature matching: {matcher.settings.extractor} + LightGlue on the {matcher.settings.projection} image, "
             f"{matcher.settings.width} px wide (features cached in {config['matching']['cache']})")
     manhattan_file = None
+    line_params = manhattan_params(args)
     if args.manhattan != "off":
         manhattan_file = manhattan_files(data_root, data_config, args, progress)
-        config["manhattan"] = {"mode": args.manhattan, "params": dataclasses.asdict(manhattan_params(args)),
+        config["manhattan"] = {"mode": args.manhattan, "params": dataclasses.asdict(line_params),
                                "width": MANHATTAN_RENDER_WIDTH if args.zind_root is None else "the image files'"}
     records, results = evaluate(dataset, models, progress, origins=args.origins, matcher=matcher,
                                 manhattan=args.manhattan, manhattan_file=manhattan_file,
                                 manhattan_cache=manhattan_cache_dir(), workers=MANHATTAN_WORKERS,
-                                manhattan_params=manhattan_params(args) if args.manhattan != "off" else None)
+                                manhattan_params=line_params)
 
     # 4. tables, differences, reference rows
     tables = build_tables(records, paper=args.zind_root is not None)

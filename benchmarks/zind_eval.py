@@ -70,6 +70,7 @@ def evaluate(
 
     from graph_covis_pyg.geometry.labels import pair_score_matrix
     from graph_covis_pyg.metrics import group_connectivity, pose_errors, relative_rotation_errors
+    from graph_covis_pyg.geometry.manhattan import ManhattanParams
     from graph_covis_pyg.posegraph.snap import manhattan_of_files
 
     methods = [m.name for m in METHODS.values() if matcher is not None or not m.needs_matches]
@@ -81,8 +82,8 @@ def evaluate(
         files = list(dict.fromkeys(to_file(dataset.spaces[spec.space].panos[p].image_path)
                                    for spec in dataset.groups for p in spec.panos))
         log(f"Manhattan yaws of {len(files)} panoramas ({workers} processes; cached in {manhattan_cache})")
-        manhattan_of_files(files, manhattan_memo, cache_dir=manhattan_cache, workers=workers, progress=progress,
-                           **({} if manhattan_params is None else {"params": manhattan_params}))
+        manhattan_of_files(files, manhattan_memo, ManhattanParams() if manhattan_params is None else manhattan_params,
+                           cache_dir=manhattan_cache, workers=workers, progress=progress)
     records: list[dict] = []
     results: list[GroupResult] = []
     space_scores: dict[int, np.ndarray] = {}
