@@ -255,7 +255,7 @@ def matching_summary(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[str
         records ``"geometric_rotation"`` (cue -> share of panoramas), ``"geometric_position_matches"``
         (share of panoramas placed by matches), ``"geometric_scale_floor"`` (share of groups whose
         scale came from floor points), ``"geometric_model_trusted"`` (share of panoramas where the
-        learned model agreed with the lines and was trusted) and ``"geometric_rre_within_2deg"`` (share of pairs); empty
+        matches confirmed the learned model and it was trusted) and ``"geometric_rre_within_2deg"`` (share of pairs); empty
         without those records.
     """
     out: dict[str, dict[str, Any]] = {}

@@ -261,8 +261,8 @@ def prediction_to_dict(
     ``geometric``; ``scale_cue`` for ``geometric``, ``"floor"`` or ``"model"``). ``geometric``
     poses carry ``cues: {rotation, position, model_trusted, yaw_mod90_deg}``, what fixed each pose
     (:data:`~graph_covis_pyg.posegraph.geometric.ROTATION_CUES`,
-    :data:`~graph_covis_pyg.posegraph.geometric.POSITION_CUES`; ``model_trusted``: the learned model
-    agreed with the lines and was trusted). With the Manhattan snap (method
+    :data:`~graph_covis_pyg.posegraph.geometric.POSITION_CUES`; ``model_trusted``: the matches confirmed the learned
+    model and its yaw agreed with the lines, so it was trusted). With the Manhattan snap (method
     ``<name>+manhattan``) each pose carries ``manhattan: {yaw_mod90_deg, confidence,
     is_manhattan, snapped}`` (``yaw_mod90_deg`` ``null`` where no horizontal line was found).
     ``checkpoint`` is ``null`` for ``matches``."""
@@ -339,7 +339,7 @@ def format_prediction(record: dict[str, Any]) -> str:
                          + f"; metric scale from {'floor points' if info.get('scale_cue') == 'floor' else 'the model'}")
             trusted = [str(k) for k, c in enumerate(cues) if c and c.get("model_trusted")]
             if trusted:
-                lines.append(f"the model agreed with the lines of {', '.join(trusted)} and was trusted there")
+                lines.append(f"the matches confirmed the model and it was trusted on {', '.join(trusted)}")
         elif "connected" in info and not all(info["connected"]):
             lines.append("not connected to the origin by matches (placed at the origin): "
                          + ", ".join(str(k) for k, c in enumerate(info["connected"]) if not c))

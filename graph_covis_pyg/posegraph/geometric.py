@@ -1,5 +1,5 @@
 r"""A geometric group solver: rotations from the panoramas' lines and matches, translations from
-matches under those rotations, the learned model only where geometry says nothing.
+matches under those rotations, the learned model where the matches confirm it or say nothing.
 
 Each panorama's line segments give its yaw modulo 90° (:mod:`graph_covis_pyg.geometry.manhattan`),
 so the group's rotations are a discrete choice: panorama ``i`` has yaw ``m_i + c_i pi/2`` in a
@@ -17,7 +17,10 @@ scales it from matched floor points at the camera height (else the model's lengt
 the panoramas that no direction reaches from the model's relative translations. A panorama with
 no Manhattan yaw takes its yaw from a matched pair's free solution, else from the model.
 
-What decided each panorama's pose is reported per panorama (:class:`GeometricInfo`).
+Where the confident matches confirm the learned model (:func:`model_agreement`), it is trusted
+(:func:`trusted_panoramas`): its relative yaws outweigh the matches, and where every panorama is
+trusted its positions are kept. What decided each panorama's pose is reported per panorama
+(:class:`GeometricInfo`).
 """
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -39,7 +42,7 @@ if TYPE_CHECKING:
     from ..matching.match import PairMatches
 
 __all__ = ["GeometricParams", "DEFAULT_GEOMETRIC", "PairEvidence", "GeometricInfo", "trusted_panoramas",
-           "pair_evidence", "choose_rotations", "geometric_pose_graph", "ROTATION_CUES", "POSITION_CUES"]
+           "ModelAgreement", "model_agreement", "pair_evidence", "choose_rotations", "geometric_pose_graph", "ROTATION_CUES", "POSITION_CUES"]
 
 #: What fixed a panorama's yaw: ``"lines+matches"`` (its lines, and a pair's inliers chose the
 #: hypothesis by a margin), ``"lines+model"`` (its lines, the hypothesis the learned model's
@@ -72,17 +75,21 @@ class GeometricParams:
         min_covis: a panorama no direction reaches is placed from the model's relative
             translations to the placed ones, weighted by their co-visibility, at least this.
         kernel: Cauchy kernel width (whitened units) of every factor.
-        trust_deg, trust_min, trusted_weight: trust in the learned model where it agrees with
-            the lines (off by default, ``trust_min=0``). A panorama's model yaw agrees when it
-            lies within ``trust_deg`` of one of its line hypotheses in the group's consensus wall
-            angle (the ``auto`` snap's rule, :func:`~graph_covis_pyg.geometry.manhattan.snap_yaws`);
-            with at least ``trust_min`` agreeing panoramas the prior of every pair of agreeing
-            panoramas weighs ``trusted_weight`` inliers instead of ``prior_weight``, and where
-            every panorama of the group agrees the model's relative translations place them too
-            (the Manhattan snap's positions). Agreement modulo 90° cannot see a wrong 90° choice:
-            a model trained on Manhattan homes agrees with the lines on real photographs too while
-            it is near chance there, so turn trust on (e.g. ``trust_min=2``) only for a model that
-            reads the photographs, such as one trained on real ZInD (docs/geometric.md).
+        trust_deg, trust_dir_deg, trust_margin, trust_min, trust_share, trusted_weight: trust in
+            the learned model where the matches confirm it (:func:`trusted_panoramas`). A pair's
+            matches are confident when their best hypothesis has at least ``min_inliers`` inliers
+            and beats the runner-up by ``trust_margin``; the model agrees with them when its
+            relative yaw lies within ``trust_deg`` of that hypothesis and its baseline direction
+            within ``trust_dir_deg`` of the matches' one. With at least ``trust_min`` agreeing
+            pairs carrying at least ``trust_share`` of the confident pairs' inliers, the panoramas whose model
+            yaw also lies within ``trust_deg`` of a line hypothesis (the ``auto`` snap's rule,
+            :func:`~graph_covis_pyg.geometry.manhattan.snap_yaws`) are trusted: the prior of every
+            pair of them weighs ``trusted_weight`` inliers instead of ``prior_weight``, and where
+            every panorama of the group is trusted the model's relative translations place them
+            too (the Manhattan snap's positions). ``trust_min=0`` turns trust off. A model near
+            chance agrees with one confident pair's hypothesis and direction about once in 24,
+            while agreement with the lines alone (modulo 90°) cannot see a wrong 90° choice
+            (docs/geometric.md).
     """
 
     threshold_deg: float = 1.0
@@ -96,7 +103,10 @@ class GeometricParams:
     min_covis: float = 0.1
     kernel: float = 2.0
     trust_deg: float = 15.0
-    trust_min: int = 0
+    trust_dir_deg: float = 30.0
+    trust_margin: int = 5
+    trust_min: int = 1
+    trust_share: float = 0.7
     trusted_weight: float = 1000.0
 
     def replace(self, **changes: Any) -> "GeometricParams":
@@ -246,25 +256,78 @@ def choose_rotations(n: int, manhattan_yaws: np.ndarray, evidence: Sequence[Pair
     return c
 
 
-def trusted_panoramas(model_yaws: np.ndarray, manhattan: Sequence["ManhattanYaw | None"],
-                      params: GeometricParams = DEFAULT_GEOMETRIC) -> np.ndarray:
-    """``[N]`` bool: the panoramas whose model yaw agrees with their lines to ``params.trust_deg``
-    in the group's consensus wall angle, when at least ``params.trust_min`` of them do (else
-    none; ``trust_min=0``, the default: none).
+class ModelAgreement(NamedTuple):
+    """How the learned model's relative poses agree with the confident matched pairs
+    (:func:`model_agreement`): ``pairs`` of the ``confident`` ones agree, and their ``inliers``
+    of the confident pairs' ``confident_inliers`` (each pair counts the inliers of its best
+    hypothesis)."""
+
+    pairs: int
+    confident: int
+    inliers: int
+    confident_inliers: int
+
+
+def model_agreement(model_poses: np.ndarray, evidence: Sequence[PairEvidence],
+                    params: GeometricParams = DEFAULT_GEOMETRIC) -> ModelAgreement:
+    """Which matched pairs have confident matches and which of them the learned model's relative
+    pose agrees with (:attr:`GeometricParams.trust_deg`, :attr:`~GeometricParams.trust_dir_deg`,
+    :attr:`~GeometricParams.trust_margin`).
 
     Args:
-        model_yaws: ``[N]`` the model's yaws in one frame (radians).
+        model_poses: ``[N, 3]`` the model's poses in one frame (x m, y m, yaw rad).
+        evidence: the matched pairs' :class:`PairEvidence`.
+        params: the settings.
+    """
+    model_poses = np.asarray(model_poses, dtype=np.float64)
+    pairs = confident = inliers = confident_inliers = 0
+    max_yaw, max_dir = math.radians(params.trust_deg), math.radians(params.trust_dir_deg)
+    for e in evidence:
+        k = int(np.argmax(e.inliers))
+        if e.inliers[k] < params.min_inliers or e.margin(k) < params.trust_margin:
+            continue
+        confident += 1
+        confident_inliers += int(e.inliers[k])
+        rel = se2_compose(se2_inverse(model_poses[e.i]), model_poses[e.j])
+        norm = float(np.hypot(rel[0], rel[1]))
+        if norm < 1e-9 or abs(float(wrap_angle(rel[2] - e.yaw(k)))) > max_yaw:
+            continue
+        if math.acos(float(np.clip(rel[:2] @ e.directions[k] / norm, -1.0, 1.0))) <= max_dir:
+            pairs += 1
+            inliers += int(e.inliers[k])
+    return ModelAgreement(pairs, confident, inliers, confident_inliers)
+
+
+def trusted_panoramas(model_poses: np.ndarray, manhattan: Sequence["ManhattanYaw | None"],
+                      evidence: Sequence[PairEvidence] = (),
+                      params: GeometricParams = DEFAULT_GEOMETRIC) -> np.ndarray:
+    """``[N]`` bool: the panoramas where the learned model is trusted.
+
+    The model must first pass the matches' test (:func:`model_agreement`): at least
+    ``params.trust_min`` confident pairs agree with it, carrying at least ``params.trust_share``
+    of the confident pairs' inliers. Then the panoramas whose model yaw agrees with their lines to
+    ``params.trust_deg``, in the group's consensus wall angle, are trusted when at least two do.
+    Without confident matches nothing is trusted (the model still chooses among the lines'
+    hypotheses as a weak prior); ``trust_min=0``: never.
+
+    Args:
+        model_poses: ``[N, 3]`` the model's poses in one frame (x m, y m, yaw rad).
         manhattan: each panorama's Manhattan answer (or ``None``).
+        evidence: the matched pairs' :class:`PairEvidence`.
         params: the settings.
     """
     from ..geometry.manhattan import snap_yaws
 
+    model_poses = np.asarray(model_poses, dtype=np.float64)
     n = len(manhattan)
+    none = np.zeros(n, dtype=bool)
     if params.trust_min <= 0:
-        return np.zeros(n, dtype=bool)
-    _, agree = snap_yaws(np.asarray(model_yaws, dtype=np.float64), manhattan, max_change_deg=params.trust_deg,
-                         flagged_only=False)
-    return agree if agree.sum() >= params.trust_min else np.zeros(n, dtype=bool)
+        return none
+    agreement = model_agreement(model_poses, evidence, params)
+    if agreement.pairs < params.trust_min or agreement.inliers < params.trust_share * agreement.confident_inliers:
+        return none
+    _, agree = snap_yaws(model_poses[:, 2], manhattan, max_change_deg=params.trust_deg, flagged_only=False)
+    return agree if agree.sum() >= 2 else none
 
 
 def _with(c: np.ndarray, idx: Sequence[int], values: Sequence[int]) -> np.ndarray:
@@ -285,8 +348,8 @@ class GeometricInfo:
         hypotheses: ``[N]`` the chosen hypothesis ``c`` of each panorama.
         scale: what set the metric scale of the matched panoramas: ``"floor"`` (matched floor
             points at the camera height) or ``"model"`` (the learned model's lengths).
-        trusted: ``[N]`` whether the learned model agreed with the panorama's lines and was
-            trusted (:attr:`GeometricParams.trust_deg`).
+        trusted: ``[N]`` whether the learned model was trusted on the panorama (the matches
+            confirmed it and its yaw agreed with the lines, :func:`trusted_panoramas`).
     """
 
     rotation: list[str]
@@ -364,7 +427,7 @@ def geometric_pose_graph(
         evidence = [pair_evidence(pm, m_yaw[i], m_yaw[j], heights[i], heights[j], params)
                     for (i, j), pm in sorted(matches.items()) if has[i] and has[j]]
     model_rel = np.array([[se2_compose(se2_inverse(model_poses[i]), model_poses[j]) for j in range(n)] for i in range(n)])
-    trusted = trusted_panoramas(model_poses[:, 2], manhattan, params)
+    trusted = trusted_panoramas(model_poses, manhattan, evidence, params)
     c = choose_rotations(n, m_yaw, evidence, model_rel[..., 2], covis, params, trusted)
 
     # Yaws in one frame: the model's frame turned onto the Manhattan one where panoramas have lines.

@@ -12,12 +12,12 @@ from graph_covis_pyg.geometry.manhattan import ManhattanYaw, wrap_mod90
 from graph_covis_pyg.matching.match import PairMatches
 from graph_covis_pyg.metrics import pose_errors, relative_rotation_errors
 from graph_covis_pyg.posegraph.geometric import (GeometricParams, PairEvidence, choose_rotations,
-                                                 geometric_pose_graph, pair_evidence, trusted_panoramas)
+                                                 geometric_pose_graph, model_agreement, pair_evidence,
+                                                 trusted_panoramas)
 from graph_covis_pyg.posegraph.snap import snap_poses
 from posegraph_helpers import in_frame
 
 HEIGHT = 1.5
-TRUST = GeometricParams(trust_deg=5.0, trust_min=3)      # trust on (off by default)
 # Four panoramas of a 7 m x 6 m room whose walls run along the world axes.
 WORLD = np.array([[0.0, 0.0, 0.3], [2.5, 0.8, -1.2], [1.0, 2.6, 2.4], [3.6, 2.9, 0.9]])
 
@@ -142,41 +142,67 @@ def test_choose_rotations_ignores_panoramas_without_a_yaw() -> None:
         geometric_pose_graph(np.zeros((3, 3)), np.eye(3), 5, [None] * 3, {}, HEIGHT)
 
 
-def test_trusted_panoramas_need_enough_agreement_with_the_lines() -> None:
-    """The model is trusted on the panoramas whose yaw lies within ``trust_deg`` of a line
-    hypothesis (any frame), and only when at least ``trust_min`` of them agree."""
+def evidence_of(matches: dict[tuple[int, int], PairMatches], mh: list[ManhattanYaw]) -> list[PairEvidence]:
+    return [pair_evidence(m, mh[i].yaw, mh[j].yaw, HEIGHT, HEIGHT) for (i, j), m in sorted(matches.items())]
+
+
+def test_the_model_is_trusted_only_where_confident_matches_confirm_it() -> None:
+    """Matches of every pair: a model close to the truth agrees with all of them and is trusted
+    everywhere; one panorama turned by 90° (still on its lines modulo 90°) disagrees with three
+    of six pairs, half the inliers, and nothing is trusted; without matches nothing either."""
     rng = np.random.default_rng(5)
     mh = manhattan_of(WORLD, rng, noise_deg=0.1)
+    ev = evidence_of(group_matches(WORLD, rng), mh)
     model = model_poses(WORLD, rng, yaw_deg=1.0, xy_m=0.1)       # in panorama 0's frame
-    assert trusted_panoramas(model[:, 2], mh, TRUST).tolist() == [True] * 4
-    off = model.copy()
-    off[3, 2] += math.radians(30.0)
-    assert trusted_panoramas(off[:, 2], mh, TRUST).tolist() == [True, True, True, False]
-    off[2, 2] -= math.radians(20.0)                              # two agree: below trust_min
-    assert not trusted_panoramas(off[:, 2], mh, TRUST).any()
-    assert trusted_panoramas(off[:, 2], mh, TRUST.replace(trust_min=2)).tolist() == [True, True, False, False]
-    assert not trusted_panoramas(model[:, 2], mh).any()          # the default: no trust
+    agreement = model_agreement(model, ev)
+    assert agreement.pairs == agreement.confident == 6 and agreement.inliers == agreement.confident_inliers
+    assert trusted_panoramas(model, mh, ev).tolist() == [True] * 4
+    turned = model.copy()
+    turned[3, 2] += math.pi / 2
+    agreement = model_agreement(turned, ev)
+    assert (agreement.pairs, agreement.confident) == (3, 6)
+    assert not trusted_panoramas(turned, mh, ev).any()
+    assert not trusted_panoramas(model, mh, []).any()
+    assert not trusted_panoramas(model, mh, ev, GeometricParams(trust_min=0)).any()   # trust off
+
+
+def test_a_confirmed_model_is_trusted_on_the_panoramas_that_agree_with_their_lines() -> None:
+    """The matches' test passed (a lower share), only the panoramas whose model yaw lies within
+    ``trust_deg`` of a line hypothesis are trusted."""
+    rng = np.random.default_rng(7)
+    mh = manhattan_of(WORLD, rng, noise_deg=0.1)
+    ev = evidence_of(group_matches(WORLD, rng), mh)
+    model = model_poses(WORLD, rng, yaw_deg=1.0, xy_m=0.1)
+    model[3, 2] += math.radians(30.0)
+    lenient = GeometricParams(trust_share=0.4)
+    assert trusted_panoramas(model, mh, ev, lenient).tolist() == [True, True, True, False]
+    assert not trusted_panoramas(model, mh, ev).any()           # 3 of 6 pairs: below the default share
 
 
 def test_a_trusted_model_outvotes_matches_of_a_wrong_hypothesis() -> None:
-    """Matches of pair (0, 1) made under panorama 1 turned by 90° (hundreds of inliers for the
-    wrong hypothesis): a model that agrees with every panorama's lines keeps the true rotation,
-    and its positions are the Manhattan snap's; without trust the matches win."""
+    """Pair (0, 1)'s matches made under panorama 1 turned by 90° (a repeated texture, say): the
+    only link of panorama 1, so without trust its wrong hypothesis wins; the model, confirmed by
+    the other pairs' matches (most of the confident inliers), keeps the true rotation, and its
+    positions are the Manhattan snap's."""
     rng = np.random.default_rng(6)
     mh = manhattan_of(WORLD, rng, noise_deg=0.1)
     model = model_poses(WORLD, rng, yaw_deg=1.0, xy_m=0.05)
     fake = WORLD.copy()
     fake[1, 2] += math.pi / 2
-    matches = {(0, 1): group_matches(fake[:2], rng)[(0, 1)]}
-    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, matches, HEIGHT, TRUST)
+    wrong = group_matches(fake[:2], rng)[(0, 1)]
+    keep = rng.random(len(wrong)) < 0.3
+    wrong = PairMatches(0, 1, wrong.bearings_i[keep], wrong.bearings_j[keep], wrong.scores[keep], wrong.uv_i[keep],
+                        wrong.uv_j[keep])
+    matches = {(0, 1): wrong, **group_matches(WORLD, rng, pairs=[(0, 2), (0, 3), (2, 3)])}
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, matches, HEIGHT)
     assert np.max(relative_rotation_errors(poses, WORLD)) < 1.0
     assert info.trusted == [True] * 4 and info.position == ["model"] * 4 and info.scale == "model"
     assert info.to_dict()["model_trusted"] == [True] * 4
     snapped, mask = snap_poses(model, mh, 0, "on")
     assert mask.all()
     np.testing.assert_allclose(poses[:, :2], snapped[:, :2], atol=0.02)
-    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, matches, HEIGHT)
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, matches, HEIGHT,
+                                       GeometricParams(trust_min=0))
     assert not any(info.trusted)
     rel = wrap_angle((poses[1, 2] - poses[0, 2]) - (WORLD[1, 2] - WORLD[0, 2]))
     assert abs(abs(rel) - math.pi / 2) < math.radians(1.0)       # the matches' wrong hypothesis
-
