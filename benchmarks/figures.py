@@ -1,4 +1,5 @@
-"""The benchmark's figures: error against connectivity, top-down views of typical groups."""
+"""The benchmark's figures: error against connectivity, top-down views of typical groups, what the
+matches said about each pair (with the geometric solver)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,8 +10,8 @@ import numpy as np
 from benchmarks.records import METHOD_LABELS, METHODS, connectivity_bucket
 from benchmarks.zind_eval import GroupResult
 
-__all__ = ["QUALITATIVE_PER_SIZE", "FIGURE_DPI", "plot_error_vs_connectivity", "plot_group", "typical_groups",
-           "write_figures"]
+__all__ = ["QUALITATIVE_PER_SIZE", "FIGURE_DPI", "plot_error_vs_connectivity", "plot_group", "plot_pair_evidence",
+           "typical_groups", "unique_pair_evidence", "write_figures"]
 
 #: Top-down figures: this many typical groups per size.
 QUALITATIVE_PER_SIZE = 1
@@ -74,6 +75,56 @@ def plot_group(res: GroupResult, path: Path, title: str = "") -> Path:
     return save_figure(fig, path, dpi=FIGURE_DPI)
 
 
+def unique_pair_evidence(records: Sequence[dict]) -> np.ndarray:
+    """``[P, 4]`` (inliers, margin, right, baseline m) of every pair of panoramas that the
+    geometric records' ``pair_evidence`` holds (:func:`benchmarks.records.pair_evidence_rows`),
+    each pair of a space once however many groups share it."""
+    pairs: dict[tuple, list[float]] = {}
+    for r in records:
+        for i, j, inliers, margin, right, baseline in r.get("pair_evidence", []) if r["method"] == "geometric" else []:
+            key = (r["space_id"], *sorted((r["pano_ids"][int(i)], r["pano_ids"][int(j)])))
+            pairs.setdefault(key, [inliers, margin, right, baseline])
+    return np.array(list(pairs.values()), dtype=np.float64).reshape(-1, 4)
+
+
+def plot_pair_evidence(records: Sequence[dict], path: Path) -> Path | None:
+    """What the matches said about every matched pair of panoramas (each pair once): the inliers
+    of its best Manhattan hypothesis against the pair's true baseline, right hypotheses (within
+    2° of the true relative yaw) and wrong ones apart, hollow where the margin over the runner-up
+    is below the geometric solver's, grey below its fewest inliers for a direction (the dashed
+    line). ``None`` (nothing written) without geometric records that carry ``pair_evidence``."""
+    from matplotlib.figure import Figure
+
+    from graph_covis_pyg.plotting import save_figure
+    from graph_covis_pyg.posegraph.geometric import DEFAULT_GEOMETRIC
+
+    v = unique_pair_evidence(records)
+    if not len(v):
+        return None
+    fig = Figure(figsize=(6.5, 4.5), layout="constrained")
+    ax = fig.subplots()
+    p = DEFAULT_GEOMETRIC
+    strong, confident = v[:, 0] >= p.min_inliers, v[:, 1] >= p.min_margin
+    classes = [(strong & (v[:, 2] == 1), "tab:green", "right hypothesis"),
+               (strong & (v[:, 2] == 0), "tab:red", "wrong hypothesis")]
+    for sel_class, colour, name in classes:
+        for conf in (True, False):
+            sel = sel_class & (confident == conf)
+            ax.scatter(v[sel, 3], v[sel, 0], s=28, edgecolors=colour, facecolors=colour if conf else "none",
+                       linewidths=1.2, label=f"{name}, margin {'≥' if conf else '<'} {p.min_margin} ({int(sel.sum())})")
+    weak = ~strong
+    ax.scatter(v[weak, 3], np.maximum(v[weak, 0], 0.5), s=22, color="0.6",
+               label=f"fewer than {p.min_inliers} inliers: no direction ({int(weak.sum())})")
+    ax.axhline(p.min_inliers, color="0.4", linestyle="--", linewidth=0.8)
+    ax.set_yscale("log")
+    ax.set_xlabel("true baseline (m)")
+    ax.set_ylabel("inliers of the best hypothesis (0 shown at 0.5)")
+    ax.set_title(f"What the matches said about {len(v)} pairs")
+    ax.grid(True, linewidth=0.3, alpha=0.5)
+    ax.legend(fontsize="small")
+    return save_figure(fig, path, dpi=FIGURE_DPI)
+
+
 def typical_groups(results: Sequence[GroupResult], per_size: int = QUALITATIVE_PER_SIZE) -> list[GroupResult]:
     """Per group size, the ``per_size`` groups with the median Graph-CoVis mean ATE (typical,
     neither best nor worst, as the paper's examples)."""
@@ -91,6 +142,8 @@ def write_figures(records: Sequence[dict], results: Sequence[GroupResult], folde
     figures = ["figures/error_vs_connectivity.png"]
     (folder / "figures").mkdir()
     plot_error_vs_connectivity(records, folder / figures[0])
+    if plot_pair_evidence(records, folder / "figures/pair_evidence.png") is not None:
+        figures.append("figures/pair_evidence.png")
     rank: dict[int, int] = {}
     for res in typical_groups(results):
         n = len(res.pano_ids)

@@ -21,7 +21,7 @@ from graph_covis_pyg.methods import MANHATTAN_SUFFIX as _SUFFIX
 from graph_covis_pyg.methods import SNAPPED as _SNAPPED
 from graph_covis_pyg.metrics import summarize
 
-__all__ = ["METHODS", "ALL_METHODS", "SNAPPED_METHODS", "METRIC_NAMES", "PAPER_METHODS", "METHOD_LABELS", "MATCHING_METHODS", "REFERENCES", "REFERENCE_LABELS",
+__all__ = ["pair_evidence_rows", "METHODS", "ALL_METHODS", "SNAPPED_METHODS", "METRIC_NAMES", "PAPER_METHODS", "METHOD_LABELS", "MATCHING_METHODS", "REFERENCES", "REFERENCE_LABELS",
            "METRICS", "STATS", "OURS", "make_record", "group_key", "check_same_groups", "connectivity_bucket",
            "Row", "Table", "stats_of", "size_name", "label_of"]
 
@@ -104,6 +104,31 @@ def make_record(
         **rre,
         **extra,
     }
+
+
+def pair_evidence_rows(evidence: Sequence[Any], truth: "np.ndarray", tolerance_deg: float = 2.0) -> list[list[float]]:
+    """What each matched pair's matches said, for a record: ``[i, j, inliers, margin, right,
+    baseline_m]`` per :class:`~graph_covis_pyg.posegraph.geometric.PairEvidence`: the inliers of
+    its best hypothesis and their margin over the runner-up, whether that hypothesis lies within
+    ``tolerance_deg`` of the true relative yaw (1 or 0) and the true baseline (metres).
+
+    Args:
+        evidence: the group's pair evidence (indices in group order).
+        truth: ``[N, 3]`` true poses (x m, y m, yaw rad) in one frame.
+        tolerance_deg: a hypothesis this close to the true relative yaw is right (degrees).
+    """
+    import numpy as np
+
+    from graph_covis_pyg.geometry.frames import se2_compose, se2_inverse, wrap_angle
+
+    rows = []
+    for e in evidence:
+        k = int(np.argmax(e.inliers))
+        rel = se2_compose(se2_inverse(truth[e.i]), truth[e.j])
+        right = abs(float(wrap_angle(rel[2] - e.yaw(k)))) <= np.radians(tolerance_deg)
+        rows.append([int(e.i), int(e.j), int(e.inliers[k]), int(e.margin(k)), int(right),
+                     float(np.hypot(rel[0], rel[1]))])
+    return rows
 
 
 def group_key(r: Mapping[str, Any]) -> tuple:

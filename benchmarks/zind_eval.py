@@ -9,7 +9,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from benchmarks.differences import format_differences
-from benchmarks.records import Table, make_record
+from benchmarks.records import Table, make_record, pair_evidence_rows
 from benchmarks.references import format_references
 from benchmarks.tables import format_matching_summary, format_tables
 from benchmarks.zind_inputs import log
@@ -52,7 +52,9 @@ def evaluate(
     ``origins`` is :func:`~graph_covis_pyg.inference.predict_group`'s (``"select"``: the paper's
     origin selection; ``"average"``: the average of the ``N`` origin hypotheses). A prediction
     with feature matches adds its record fields (``matching.to_dict()``: ``connected``,
-    ``match_factors``, ``matching_contributed``, ``hybrid_start``).
+    ``match_factors``, ``matching_contributed``, ``hybrid_start``); the geometric solver's record
+    also says what each matched pair's matches said (``pair_evidence``,
+    :func:`benchmarks.records.pair_evidence_rows`).
 
     With ``manhattan`` ``"auto"`` or ``"on"`` every method also runs snapped to the panoramas'
     Manhattan yaws (``<method>+manhattan``, :mod:`graph_covis_pyg.posegraph.snap`), read from
@@ -112,6 +114,10 @@ def evaluate(
             extra = pred.matching.to_dict() if pred.matching is not None else {}
             if pred.snapped is not None:
                 extra["snapped"] = [bool(v) for v in pred.snapped]
+            if m == "geometric":     # what each pair's matches said (the pair-evidence figure)
+                from graph_covis_pyg.posegraph.geometric import DEFAULT_GEOMETRIC
+
+                extra["pair_evidence"] = pair_evidence_rows(run.pair_evidence(DEFAULT_GEOMETRIC), truth)
             records.append(make_record(
                 m, k, res.space_id, res.pano_ids, conn["fully_connected"], conn["connectivity_percent"],
                 ate, are, relative_rotation_errors(pred.poses, truth), origin=int(pred.origin), **extra,
