@@ -80,8 +80,8 @@ def unique_pair_evidence(records: Sequence[dict]) -> np.ndarray:
     geometric records' ``pair_evidence`` holds (:func:`benchmarks.records.pair_evidence_rows`),
     each pair of a space once however many groups share it."""
     pairs: dict[tuple, list[float]] = {}
-    for r in records:
-        for i, j, inliers, margin, right, baseline in r.get("pair_evidence", []) if r["method"] == "geometric" else []:
+    for r in (r for r in records if r["method"] == "geometric"):
+        for i, j, inliers, margin, right, baseline in r.get("pair_evidence", []):
             key = (r["space_id"], *sorted((r["pano_ids"][int(i)], r["pano_ids"][int(j)])))
             pairs.setdefault(key, [inliers, margin, right, baseline])
     return np.array(list(pairs.values()), dtype=np.float64).reshape(-1, 4)

@@ -42,7 +42,8 @@ if TYPE_CHECKING:
     from ..matching.match import PairMatches
 
 __all__ = ["GeometricParams", "DEFAULT_GEOMETRIC", "PairEvidence", "GeometricInfo", "trusted_panoramas",
-           "ModelAgreement", "model_agreement", "pair_evidence", "choose_rotations", "geometric_pose_graph", "ROTATION_CUES", "POSITION_CUES"]
+           "ModelAgreement", "model_agreement", "pair_evidence", "choose_rotations", "geometric_pose_graph",
+           "ROTATION_CUES", "POSITION_CUES"]
 
 #: What fixed a panorama's yaw: ``"lines+matches"`` (its lines, and a pair's inliers chose the
 #: hypothesis by a margin), ``"lines+model"`` (its lines, the hypothesis the learned model's
@@ -81,8 +82,9 @@ class GeometricParams:
             and beats the runner-up by ``trust_margin``; the model agrees with them when its
             relative yaw lies within ``trust_deg`` of that hypothesis and its baseline direction
             within ``trust_dir_deg`` of the matches' one. With at least ``trust_min`` agreeing
-            pairs carrying at least ``trust_share`` of the confident pairs' inliers, the panoramas whose model
-            yaw also lies within ``trust_deg`` of a line hypothesis (the ``auto`` snap's rule,
+            pairs carrying at least ``trust_share`` of the confident pairs' inliers, the
+            panoramas whose model yaw also lies within ``trust_deg`` of a line hypothesis (the
+            ``auto`` snap's rule,
             :func:`~graph_covis_pyg.geometry.manhattan.snap_yaws`) are trusted: the prior of every
             pair of them weighs ``trusted_weight`` inliers instead of ``prior_weight``, and where
             every panorama of the group is trusted the model's relative translations place them
