@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from ..geometry.frames import rot2, se2_compose, se2_inverse, wrap_angle
+from ..geometry.frames import angle_error, direction_to_azimuth, rot2, se2_compose, se2_inverse, wrap_angle
 from ..geometry.known_rotation import positions_from_directions
 from ..geometry.manhattan import QUARTER
 from .origin import check_origin, in_origin_frame
@@ -292,9 +292,9 @@ def model_agreement(model_poses: np.ndarray, evidence: Sequence[PairEvidence],
         confident_inliers += int(e.inliers[k])
         rel = se2_compose(se2_inverse(model_poses[e.i]), model_poses[e.j])
         norm = float(np.hypot(rel[0], rel[1]))
-        if norm < 1e-9 or abs(float(wrap_angle(rel[2] - e.yaw(k)))) > max_yaw:
+        if norm < 1e-9 or float(angle_error(rel[2], e.yaw(k))) > max_yaw:
             continue
-        if math.acos(float(np.clip(rel[:2] @ e.directions[k] / norm, -1.0, 1.0))) <= max_dir:
+        if float(angle_error(direction_to_azimuth(rel[:2]), direction_to_azimuth(e.directions[k]))) <= max_dir:
             pairs += 1
             inliers += int(e.inliers[k])
     return ModelAgreement(pairs, confident, inliers, confident_inliers)
