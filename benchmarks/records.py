@@ -119,13 +119,13 @@ def pair_evidence_rows(evidence: Sequence[Any], truth: "np.ndarray", tolerance_d
     """
     import numpy as np
 
-    from graph_covis_pyg.geometry.frames import se2_compose, se2_inverse, wrap_angle
+    from graph_covis_pyg.geometry.frames import angle_error, se2_relative
 
     rows = []
     for e in evidence:
         k = int(np.argmax(e.inliers))
-        rel = se2_compose(se2_inverse(truth[e.i]), truth[e.j])
-        right = abs(float(wrap_angle(rel[2] - e.yaw(k)))) <= np.radians(tolerance_deg)
+        rel = se2_relative(truth[e.i], truth[e.j])
+        right = float(angle_error(rel[2], e.yaw(k))) <= np.radians(tolerance_deg)
         rows.append([int(e.i), int(e.j), int(e.inliers[k]), int(e.margin(k)), int(right),
                      float(np.hypot(rel[0], rel[1]))])
     return rows

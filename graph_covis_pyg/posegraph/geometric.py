@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from ..geometry.frames import angle_error, direction_to_azimuth, rot2, se2_compose, se2_inverse, wrap_angle
+from ..geometry.frames import angle_error, direction_to_azimuth, rot2, se2_relative, wrap_angle
 from ..geometry.known_rotation import positions_from_directions
 from ..geometry.manhattan import QUARTER
 from .origin import check_origin, in_origin_frame
@@ -290,7 +290,7 @@ def model_agreement(model_poses: np.ndarray, evidence: Sequence[PairEvidence],
             continue
         confident += 1
         confident_inliers += int(e.inliers[k])
-        rel = se2_compose(se2_inverse(model_poses[e.i]), model_poses[e.j])
+        rel = se2_relative(model_poses[e.i], model_poses[e.j])
         norm = float(np.hypot(rel[0], rel[1]))
         if norm < 1e-9 or float(angle_error(rel[2], e.yaw(k))) > max_yaw:
             continue
@@ -428,7 +428,7 @@ def geometric_pose_graph(
     if evidence is None:
         evidence = [pair_evidence(pm, m_yaw[i], m_yaw[j], heights[i], heights[j], params)
                     for (i, j), pm in sorted(matches.items()) if has[i] and has[j]]
-    model_rel = np.array([[se2_compose(se2_inverse(model_poses[i]), model_poses[j]) for j in range(n)] for i in range(n)])
+    model_rel = se2_relative(model_poses[:, None], model_poses[None, :])       # [N, N, 3] i_T_j
     trusted = trusted_panoramas(model_poses, manhattan, evidence, params)
     c = choose_rotations(n, m_yaw, evidence, model_rel[..., 2], covis, params, trusted)
 
