@@ -59,7 +59,9 @@ def test_matches_of_a_rolled_panorama_differ_by_the_roll(home, projection: str) 
     bearings must say so (pixel offsets, the seam, cube faces, the bearing convention)."""
     img = _read(home.panos[0].image_path)[::2, ::2]  # at WIDTH
     k = WIDTH // 8 + 3
-    m = Matcher(FeatureSettings(width=WIDTH, projection=projection), cache=None)
+    # every layer of LightGlue (no early stop): the test is about bearings, and the cube's few,
+    # weak keypoints would otherwise stop at a layer that keeps too few matches to judge them
+    m = Matcher(FeatureSettings(width=WIDTH, projection=projection), cache=None, depth_confidence=-1)
     pm = m.match(m.features(img), m.features(np.roll(img, k, axis=1)))
     assert len(pm) > (50 if projection == "equirect" else 15)
     # the angle between each matched bearing of the rolled image and the original's turned by the
@@ -151,3 +153,50 @@ def test_extraction_and_matching_download_nothing(home, extractor: str, tmp_path
         torch.hub.set_dir(previous_hub)
     assert len(pm) > 0
     assert not (tmp_path / "torch-home").exists() or not any((tmp_path / "torch-home").rglob("*.pth"))
+
+
+def test_fused_cross_attention_computes_what_the_library_does() -> None:
+    """The CPU cross-attention (one fused attention call per direction) must give the library's
+    block output: same projections, scale, both directions, residual and feed-forward."""
+    torch.manual_seed(0)
+    lightglue = Matcher(cache=None).lightglue
+    for layer in (lightglue.transformers[0], lightglue.transformers[-1]):
+        block = layer.cross_attn
+        assert "forward" in vars(block), "the matcher must install the fused cross-attention on the CPU"
+        x0, x1 = torch.randn(1, 300, 256), torch.randn(1, 170, 256)  # two panoramas, different sizes
+        with torch.inference_mode():
+            want = type(block).forward(block, x0, x1)
+            got = block(x0, x1)
+        for x, w, g in zip((x0, x1), want, got):
+            assert g.shape == w.shape == x.shape
+            torch.testing.assert_close(g, w, atol=1e-4, rtol=1e-4)
+            assert not torch.allclose(g, x, atol=1e-3)  # the block did something
+
+
+def test_depth_confidence_is_checked_and_reaches_lightglue() -> None:
+    with pytest.raises(ValueError, match="depth_confidence"):
+        Matcher(cache=None, depth_confidence=1.5)
+    assert Matcher(cache=None, depth_confidence=0.8).lightglue.conf.depth_confidence == 0.8
+    assert Matcher(cache=None, depth_confidence=-1).lightglue.conf.depth_confidence == -1
+
+
+def test_channels_last_extraction_finds_the_same_features(home) -> None:
+    """The extractor runs its convolutions channels-last for speed: the keypoints (as a set),
+    their scores and descriptors must be those of the default memory layout."""
+    from graph_covis_pyg.matching.features import KeypointExtractor
+
+    img = _read(home.panos[0].image_path)[::2, ::2]
+    fast = KeypointExtractor(FeatureSettings(width=WIDTH))
+    plain = KeypointExtractor(FeatureSettings(width=WIDTH))
+    s = fast.settings
+    plain._model = type(fast.model)(max_num_keypoints=s.max_keypoints,
+                                    detection_threshold=s.detection_threshold).eval()  # default layout
+    assert fast.model.block1.conv1.weight.is_contiguous(memory_format=torch.channels_last)
+    a, b = fast.extract_array(img), plain.extract_array(img)
+    assert len(a) == len(b) > 100
+    from scipy.spatial import cKDTree
+
+    dist, idx = cKDTree(b.uv).query(a.uv)
+    assert dist.max() < 0.01  # every keypoint found by both, in whatever order
+    np.testing.assert_allclose(a.scores, b.scores[idx], atol=1e-4)
+    np.testing.assert_allclose(a.descriptors, b.descriptors[idx], atol=1e-4)
