@@ -23,6 +23,8 @@ import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Mapping, MutableMapping, Sequence
 
+from .plotting import DEFAULT_CAMERA_HEIGHT
+
 if TYPE_CHECKING:
     import numpy as np
     from torch import Tensor
@@ -37,8 +39,6 @@ __all__ = ["Method", "METHODS", "SNAPPED", "MANHATTAN_SUFFIX", "GroupRun", "run_
 
 #: How Graph-CoVis's origin hypotheses become one answer (:func:`~graph_covis_pyg.inference.predict_group`).
 ORIGINS = ("select", "average")
-#: Camera height above the floor (m) that turns matched floor points into baseline lengths.
-DEFAULT_CAMERA_HEIGHT = 1.5
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,8 @@ __all__ = ["DEFAULT_CAMERA_HEIGHT", "boundary_to_floor_points", "floor_outline",
            "check_figure_path", "save_figure"]
 
 # ZInD's median camera height is about 1.5 m; a model sees no scale of its own in the boundary
-# elevation, so the drawing needs an assumed height (CLI: --camera-height).
+# elevation, so the drawing, and the methods that turn matched floor points into baseline lengths
+# (methods.run_method), need an assumed height (CLI: --camera-height).
 DEFAULT_CAMERA_HEIGHT = 1.5
 
 
