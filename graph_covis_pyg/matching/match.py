@@ -67,10 +67,15 @@ class Matcher:
             own 0.95 rarely stops early on panoramas; 0.9 halves the time of a pair of 2048-keypoint
             panoramas on the CPU and chose the same hypotheses on the real sample room,
             docs/experiments.md).
+        width_confidence: LightGlue's point pruning: after each layer it drops the keypoints
+            confidently unmatchable at this confidence, -1 never (default: 0.99, LightGlue's own;
+            0.95 takes a sixth less time a pair on the CPU but places the real sample room's
+            groups worse, docs/experiments.md).
     """
 
     def __init__(self, settings: FeatureSettings | None = None, cache: FeatureCache | str | None = "default",
-                 device: str = "cpu", filter_threshold: float = 0.1, depth_confidence: float = 0.9) -> None:
+                 device: str = "cpu", filter_threshold: float = 0.1, depth_confidence: float = 0.9,
+                 width_confidence: float = 0.99) -> None:
         if cache == "default":
             cache = FeatureCache()
         elif isinstance(cache, str):
@@ -82,6 +87,9 @@ class Matcher:
         if not (depth_confidence == -1 or 0.0 < depth_confidence < 1.0):
             raise ValueError(f"depth_confidence: expected a value in (0, 1) or -1, got {depth_confidence}")
         self.depth_confidence = depth_confidence
+        if not (width_confidence == -1 or 0.0 < width_confidence < 1.0):
+            raise ValueError(f"width_confidence: expected a value in (0, 1) or -1, got {width_confidence}")
+        self.width_confidence = width_confidence
         self._lightglue = None
 
     @property
@@ -90,7 +98,8 @@ class Matcher:
         if self._lightglue is None:
             lg = require_lightglue()
             model = lg.LightGlue(features=self.settings.extractor, filter_threshold=self.filter_threshold,
-                                 depth_confidence=self.depth_confidence).eval().to(self.device)
+                                 depth_confidence=self.depth_confidence,
+                                 width_confidence=self.width_confidence).eval().to(self.device)
             if str(self.device).startswith("cpu"):
                 fused_cross_attention(model)
             self._lightglue = model

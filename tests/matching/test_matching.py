@@ -59,9 +59,10 @@ def test_matches_of_a_rolled_panorama_differ_by_the_roll(home, projection: str) 
     bearings must say so (pixel offsets, the seam, cube faces, the bearing convention)."""
     img = _read(home.panos[0].image_path)[::2, ::2]  # at WIDTH
     k = WIDTH // 8 + 3
-    # every layer of LightGlue (no early stop): the test is about bearings, and the cube's few,
-    # weak keypoints would otherwise stop at a layer that keeps too few matches to judge them
-    m = Matcher(FeatureSettings(width=WIDTH, projection=projection), cache=None, depth_confidence=-1)
+    # every layer and keypoint of LightGlue (no early stop, no pruning): the test is about bearings,
+    # and the cube's few, weak keypoints would otherwise keep too few matches to judge them
+    m = Matcher(FeatureSettings(width=WIDTH, projection=projection), cache=None, depth_confidence=-1,
+                width_confidence=-1)
     pm = m.match(m.features(img), m.features(np.roll(img, k, axis=1)))
     assert len(pm) > (50 if projection == "equirect" else 15)
     # the angle between each matched bearing of the rolled image and the original's turned by the
@@ -173,11 +174,13 @@ def test_fused_cross_attention_computes_what_the_library_does() -> None:
             assert not torch.allclose(g, x, atol=1e-3)  # the block did something
 
 
-def test_depth_confidence_is_checked_and_reaches_lightglue() -> None:
-    with pytest.raises(ValueError, match="depth_confidence"):
-        Matcher(cache=None, depth_confidence=1.5)
-    assert Matcher(cache=None, depth_confidence=0.8).lightglue.conf.depth_confidence == 0.8
-    assert Matcher(cache=None, depth_confidence=-1).lightglue.conf.depth_confidence == -1
+@pytest.mark.parametrize("name", ["depth_confidence", "width_confidence"])
+def test_lightglue_confidences_are_checked_and_reach_lightglue(name: str) -> None:
+    for bad in (0.0, 1.0, 1.5):
+        with pytest.raises(ValueError, match=name):
+            Matcher(cache=None, **{name: bad})
+    for good in (0.8, -1):
+        assert getattr(Matcher(cache=None, **{name: good}).lightglue.conf, name) == good
 
 
 def test_channels_last_extraction_finds_the_same_features(home) -> None:
