@@ -6,7 +6,11 @@ pano ``i``'s frame, :mod:`.frames`) are linear in the positions:
 least squares (scipy's ``least_squares`` with a Huber loss), with one panorama pinned at its
 given position. :func:`resolve_positions` applies it to a method's own poses after their yaws
 changed (the Manhattan snap): every pair keeps what the method said about it in the first
-panorama's frame, turned by that panorama's new yaw.
+panorama's frame, turned by that panorama's new yaw. From baseline directions alone
+(:func:`positions_from_directions`) the group's shape follows up to scale; with a length
+measurement of each pair as well (:func:`positions_from_directions_and_lengths`) its positions
+follow in metres, also where the directions leave parts of it free (a panorama reached by one
+direction, two triangles that share one panorama).
 """
 from __future__ import annotations
 
@@ -17,7 +21,8 @@ from scipy.optimize import least_squares
 
 from .frames import rot2, se2_relative
 
-__all__ = ["positions_from_relative", "resolve_positions", "positions_from_directions"]
+__all__ = ["positions_from_relative", "resolve_positions", "positions_from_directions",
+           "positions_from_directions_and_lengths"]
 
 
 def positions_from_relative(
@@ -158,6 +163,108 @@ def positions_from_directions(
     for _ in range(iterations):     # iteratively reweighted: Cauchy weights of each pair's misfit
         x = lsq_linear(a_mat * weights[owner, None], b_vec, bounds=bounds, method="bvls").x   # exact, small
         misfit = np.sqrt(np.bincount(owner, (a_mat @ x) ** 2, minlength=len(pairs)))
+        new = 1.0 / np.sqrt(1.0 + (misfit / kernel) ** 2)
+        if np.allclose(new, weights, atol=1e-4):
+            break
+        weights = new
+    out[free] = x[:nx_].reshape(-1, 2)
+    reached[comp] = True
+    return out, reached
+
+
+def positions_from_directions_and_lengths(
+    n: int,
+    directions: Mapping[tuple[int, int], tuple[np.ndarray, float]],
+    lengths: Mapping[tuple[int, int], tuple[float, float]],
+    *,
+    anchor: int = 0,
+    kernel: float = 2.0,
+    iterations: int = 10,
+    min_length: float = 0.05,
+    min_ratio: float = 0.5,
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""Positions ``[N, 2]`` in metres of a group whose yaws are known, from baseline directions
+    and a length measurement of each direction pair.
+
+    Every direction pair ``(i, j)`` gets a length ``lambda_ij >= max(min_length, min_ratio L_ij)``
+    (metres) and the
+    rows ``(p_j - p_i - lambda_ij d_ij) / (s_ij L_ij) = 0``, whitened by the angular sigma
+    ``s_ij`` at the pair's measured length ``L_ij`` (a lateral misfit in metres over the one the
+    sigma allows there), and ``(lambda_ij - L_ij) / (r_ij L_ij) = 0`` with the length's relative
+    sigma ``r_ij``; bounded linear least squares (``scipy.optimize.lsq_linear``), iteratively
+    reweighted (Cauchy weights of width ``kernel`` on each direction's and each length's whitened
+    misfit, at most ``iterations`` rounds). Unlike
+    :func:`positions_from_directions` nothing is left free: where the directions do not fix a
+    part of the group's shape (a panorama that one direction reaches, two rigid parts that share
+    one panorama), the lengths do, and a loose length (a large ``r_ij``) decides only there.
+
+    Args:
+        n: ``N``.
+        directions: ``{(i, j): (d [2] unit, sigma rad)}``.
+        lengths: ``{(i, j): (L metres > 0, relative sigma > 0)}``, one for every pair of
+            ``directions`` that the anchor's component holds (others are ignored).
+        anchor: the panorama at the origin; only the panoramas that directions connect to it are
+            solved, the others stay at the origin.
+        kernel: Cauchy width.
+        iterations: reweighting rounds.
+        min_length, min_ratio: the shortest baseline (metres) and the shortest share of its
+            measured length a pair may take: they keep every camera on the side of its direction
+            and keep directions that do not quite close (a nearly collinear triplet) from
+            shrinking a pair to a point.
+
+    Returns:
+        ``(positions [N, 2], reached [N] bool)``: metres, the anchor at the origin; ``reached``
+        marks the panoramas that directions connect to the anchor.
+    """
+    from scipy.optimize import lsq_linear
+
+    import networkx as nx
+
+    out, reached = np.zeros((n, 2)), np.zeros(n, dtype=bool)
+    graph = nx.Graph(list(directions))
+    if anchor not in graph:
+        return out, reached
+    comp = sorted(nx.node_connected_component(graph, anchor))
+    pairs = [p for p in directions if p[0] in comp and p[1] in comp]
+    missing = [p for p in pairs if p not in lengths]
+    if missing:
+        raise ValueError(f"lengths: no length for the direction pairs {missing}")
+    free = [k for k in comp if k != anchor]
+    col = {k: 2 * c for c, k in enumerate(free)}
+    nx_ = 2 * len(free)
+    m = len(pairs)
+    dd = np.array([np.asarray(directions[p][0], dtype=np.float64) / np.linalg.norm(directions[p][0]) for p in pairs])
+    ds = np.array([max(float(directions[p][1]), 1e-4) for p in pairs])
+    big_l = np.array([float(lengths[p][0]) for p in pairs])
+    rel = np.array([float(lengths[p][1]) for p in pairs])
+    if not (np.all(np.isfinite(big_l)) and np.all(big_l > 0) and np.all(np.isfinite(rel)) and np.all(rel > 0)):
+        raise ValueError("lengths: every length and relative sigma must be positive and finite")
+    # Unknowns: the free positions, then the pair lengths. Rows: 2 per direction, 1 per length.
+    a_dir = np.zeros((2 * m, nx_ + m))
+    for k, (i, j) in enumerate(pairs):
+        for axis in range(2):
+            r = a_dir[2 * k + axis]
+            if j != anchor:
+                r[col[j] + axis] = 1.0
+            if i != anchor:
+                r[col[i] + axis] = -1.0
+            r[nx_ + k] = -dd[k, axis]
+    a_len = np.zeros((m, nx_ + m))
+    a_len[np.arange(m), nx_ + np.arange(m)] = 1.0 / (rel * big_l)
+    b_len = 1.0 / rel
+    a_mat = np.vstack([a_dir, a_len])
+    b_vec = np.concatenate([np.zeros(2 * m), b_len])
+    lower = np.maximum(float(min_length), float(min_ratio) * big_l)
+    bounds = (np.concatenate([np.full(nx_, -np.inf), lower]), np.full(nx_ + m, np.inf))
+    owner = np.concatenate([np.repeat(np.arange(m), 2), m + np.arange(m)])   # direction k, length m + k
+    weights = np.ones(2 * m)
+    # Each direction's rows whitened at its measured length: fixed, so that the system stays
+    # linear (whitening at the solved length would let the group shrink onto min_length).
+    whiten = np.concatenate([np.repeat(1.0 / (ds * np.maximum(big_l, min_length)), 2), np.ones(m)])
+    for _ in range(iterations):
+        row_scale = whiten * weights[owner]
+        x = lsq_linear(a_mat * row_scale[:, None], b_vec * row_scale, bounds=bounds, method="bvls").x
+        misfit = np.sqrt(np.bincount(owner, ((a_mat @ x - b_vec) * whiten) ** 2, minlength=2 * m))
         new = 1.0 / np.sqrt(1.0 + (misfit / kernel) ** 2)
         if np.allclose(new, weights, atol=1e-4):
             break

@@ -13,7 +13,9 @@ explains the most inliers, with the learned model's relative yaws as a weak prio
 up to :attr:`GeometricParams.exhaustive_max` panoramas with a yaw, local search beyond).
 :func:`geometric_pose_graph` then averages the pair directions under the chosen rotations into
 the group's shape (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions`),
-scales it from matched floor points at the camera height (else the model's lengths) and places
+scales it from matched floor points at the camera height (else the model's lengths), places it
+in metres where pairs have floor-point lengths
+(:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions_and_lengths`) and places
 the panoramas that no direction reaches from the model's relative translations. A panorama with
 no Manhattan yaw takes its yaw from a matched pair's free solution, else from the model.
 
@@ -33,7 +35,7 @@ from typing import TYPE_CHECKING, Any, Mapping, NamedTuple, Sequence
 import numpy as np
 
 from ..geometry.frames import angle_error, direction_to_azimuth, rot2, se2_relative, wrap_angle
-from ..geometry.known_rotation import positions_from_directions
+from ..geometry.known_rotation import positions_from_directions, positions_from_directions_and_lengths
 from ..geometry.manhattan import QUARTER
 from .origin import check_origin, in_origin_frame
 
@@ -70,6 +72,11 @@ class GeometricParams:
         exhaustive_max: groups of up to this many panoramas with a yaw are searched
             exhaustively (``4 ** (n - 1)`` combinations); larger ones by local search.
         min_direction_sigma_deg: floor on a direction's sigma across the baseline (degrees).
+        length_sigma, loose_length_sigma: relative sigmas of a pair's floor-point length and of
+            the scaled shape's length of a pair without one, when the floor-point lengths place
+            the group in metres
+            (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions_and_lengths`):
+            the loose ones decide only what the directions and floor-point lengths leave free.
         floor_tolerance, floor_min_points: relative width and fewest points of the floor cluster
             of a pair's floor-point length, and of the group's pooled scale
             (:func:`~graph_covis_pyg.geometry.upright.lowest_cluster`).
@@ -100,6 +107,8 @@ class GeometricParams:
     prior_weight: float = 3.0
     exhaustive_max: int = 6
     min_direction_sigma_deg: float = 1.0
+    length_sigma: float = 0.1
+    loose_length_sigma: float = 1.0
     floor_tolerance: float = 0.1
     floor_min_points: int = 5
     min_covis: float = 0.1
@@ -401,7 +410,11 @@ def geometric_pose_graph(
     by translation averaging
     (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions`); (4) its scale:
     the median over pairs of their floor-point length over the shape's, else the lowest cluster
-    of every pair's possible floor points at once, else the model's lengths; (5) the panoramas no
+    of every pair's possible floor points at once, else the model's lengths; where pairs have a
+    floor-point length, the positions again in metres from the directions, those lengths and,
+    loosely, the scaled shape's other lengths
+    (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions_and_lengths`), so
+    that each length fixes the part of the shape it measures; (5) the panoramas no
     direction reaches, from the model's relative translations to the placed ones (least squares
     weighted by co-visibility).
 
@@ -510,6 +523,14 @@ def geometric_pose_graph(
             scale = float(np.median([np.linalg.norm(model_xy[j] - model_xy[i]) / shape_len(i, j)
                                      for (i, j) in directions if reached[i] and reached[j]]))
         shape = shape * scale
+        measured = {p: lengths[p] for p in lengths if reached[p[0]] and reached[p[1]]}
+        if measured:            # in metres: each floor-point length fixes its part of the shape
+            loose = params.loose_length_sigma
+            priors = {p: (measured[p], params.length_sigma) if p in measured
+                      else (max(float(np.linalg.norm(shape[p[1]] - shape[p[0]])), 1e-3), loose)
+                      for p in directions if reached[p[0]] and reached[p[1]]}
+            shape, _ = positions_from_directions_and_lengths(n, directions, priors, anchor=origin,
+                                                             kernel=params.kernel)
     xy = model_xy[origin] + shape
     # Panoramas no direction reaches: the model's displacements from the placed ones.
     out_idx = [k for k in range(n) if not reached[k] and k != origin]

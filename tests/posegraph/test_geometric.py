@@ -206,3 +206,16 @@ def test_a_trusted_model_outvotes_matches_of_a_wrong_hypothesis() -> None:
     assert not any(info.trusted)
     rel = wrap_angle((poses[1, 2] - poses[0, 2]) - (WORLD[1, 2] - WORLD[0, 2]))
     assert abs(abs(rel) - math.pi / 2) < math.radians(1.0)       # the matches' wrong hypothesis
+
+
+def test_a_panorama_that_one_direction_reaches_is_placed_by_that_pairs_floor_length() -> None:
+    """Directions alone leave panorama 3's distance from 2 free; its pair's floor points fix it."""
+    rng = np.random.default_rng(7)
+    model = model_poses(WORLD, rng, yaw_deg=30.0, xy_m=1.5)
+    matches = group_matches(WORLD, rng, pairs=[(0, 1), (0, 2), (1, 2), (2, 3)])
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, manhattan_of(WORLD, rng), matches, HEIGHT)
+    assert info.position == ["matches"] * 4 and (2, 3) in info.floor_lengths
+    ate, _ = pose_errors(poses, WORLD)
+    assert ate.max() < 0.15, ate
+    d23 = np.linalg.norm(poses[3, :2] - poses[2, :2]) / np.linalg.norm(WORLD[3, :2] - WORLD[2, :2])
+    assert abs(d23 - 1) < 0.05, d23
