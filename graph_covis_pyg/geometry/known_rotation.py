@@ -14,6 +14,7 @@ direction, two triangles that share one panorama).
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Mapping
 
 import numpy as np
@@ -132,44 +133,14 @@ def positions_from_directions(
         ``(positions [N, 2], reached [N] bool)``: arbitrary scale, the anchor at the origin;
         ``reached`` marks the panoramas that directions connect to the anchor.
     """
-    from scipy.optimize import lsq_linear
-
-    import networkx as nx
-
-    out, reached = np.zeros((n, 2)), np.zeros(n, dtype=bool)
-    graph = nx.Graph(list(directions))
-    if anchor not in graph:
-        return out, reached
-    comp = sorted(nx.node_connected_component(graph, anchor))
-    pairs = [p for p in directions if p[0] in comp and p[1] in comp]
-    free = [k for k in comp if k != anchor]
-    col = {k: 2 * c for c, k in enumerate(free)}
-    nx_ = 2 * len(free)
-    dd = np.array([np.asarray(directions[p][0], dtype=np.float64) / np.linalg.norm(directions[p][0]) for p in pairs])
-    ds = np.array([max(float(directions[p][1]), 1e-4) for p in pairs])
-    a_mat = np.zeros((2 * len(pairs), nx_ + len(pairs)))
-    for k, (i, j) in enumerate(pairs):
-        for axis in range(2):
-            r = a_mat[2 * k + axis]
-            if j != anchor:
-                r[col[j] + axis] = 1.0 / ds[k]
-            if i != anchor:
-                r[col[i] + axis] = -1.0 / ds[k]
-            r[nx_ + k] = -dd[k, axis] / ds[k]
-    b_vec = np.zeros(len(a_mat))
-    bounds = (np.concatenate([np.full(nx_, -np.inf), np.ones(len(pairs))]), np.full(nx_ + len(pairs), np.inf))
-    owner = np.repeat(np.arange(len(pairs)), 2)
-    weights = np.ones(len(pairs))
-    for _ in range(iterations):     # iteratively reweighted: Cauchy weights of each pair's misfit
-        x = lsq_linear(a_mat * weights[owner, None], b_vec, bounds=bounds, method="bvls").x   # exact, small
-        misfit = np.sqrt(np.bincount(owner, (a_mat @ x) ** 2, minlength=len(pairs)))
-        new = 1.0 / np.sqrt(1.0 + (misfit / kernel) ** 2)
-        if np.allclose(new, weights, atol=1e-4):
-            break
-        weights = new
-    out[free] = x[:nx_].reshape(-1, 2)
-    reached[comp] = True
-    return out, reached
+    system = _direction_system(n, directions, anchor)
+    if system is None:
+        return np.zeros((n, 2)), np.zeros(n, dtype=bool)
+    m = len(system.pairs)
+    whiten = np.repeat(1.0 / system.sigma, 2)
+    bounds = (np.concatenate([np.full(system.num_xy, -np.inf), np.ones(m)]), np.full(system.num_xy + m, np.inf))
+    x = _reweighted_lsq(system.rows, np.zeros(2 * m), whiten, np.repeat(np.arange(m), 2), bounds, kernel, iterations)
+    return system.positions(x)
 
 
 def positions_from_directions_and_lengths(
@@ -216,59 +187,94 @@ def positions_from_directions_and_lengths(
         ``(positions [N, 2], reached [N] bool)``: metres, the anchor at the origin; ``reached``
         marks the panoramas that directions connect to the anchor.
     """
-    from scipy.optimize import lsq_linear
-
-    import networkx as nx
-
-    out, reached = np.zeros((n, 2)), np.zeros(n, dtype=bool)
-    graph = nx.Graph(list(directions))
-    if anchor not in graph:
-        return out, reached
-    comp = sorted(nx.node_connected_component(graph, anchor))
-    pairs = [p for p in directions if p[0] in comp and p[1] in comp]
+    system = _direction_system(n, directions, anchor)
+    if system is None:
+        return np.zeros((n, 2)), np.zeros(n, dtype=bool)
+    pairs, nx_, m = system.pairs, system.num_xy, len(system.pairs)
     missing = [p for p in pairs if p not in lengths]
     if missing:
         raise ValueError(f"lengths: no length for the direction pairs {missing}")
-    free = [k for k in comp if k != anchor]
-    col = {k: 2 * c for c, k in enumerate(free)}
-    nx_ = 2 * len(free)
-    m = len(pairs)
-    dd = np.array([np.asarray(directions[p][0], dtype=np.float64) / np.linalg.norm(directions[p][0]) for p in pairs])
-    ds = np.array([max(float(directions[p][1]), 1e-4) for p in pairs])
     big_l = np.array([float(lengths[p][0]) for p in pairs])
     rel = np.array([float(lengths[p][1]) for p in pairs])
     if not (np.all(np.isfinite(big_l)) and np.all(big_l > 0) and np.all(np.isfinite(rel)) and np.all(rel > 0)):
         raise ValueError("lengths: every length and relative sigma must be positive and finite")
-    # Unknowns: the free positions, then the pair lengths. Rows: 2 per direction, 1 per length.
-    a_dir = np.zeros((2 * m, nx_ + m))
+    # Rows: 2 per direction, then 1 per length.
+    a_len = np.zeros((m, nx_ + m))
+    a_len[np.arange(m), nx_ + np.arange(m)] = 1.0 / (rel * big_l)
+    a_mat = np.vstack([system.rows, a_len])
+    b_vec = np.concatenate([np.zeros(2 * m), 1.0 / rel])
+    lower = np.maximum(float(min_length), float(min_ratio) * big_l)
+    bounds = (np.concatenate([np.full(nx_, -np.inf), lower]), np.full(nx_ + m, np.inf))
+    owner = np.concatenate([np.repeat(np.arange(m), 2), m + np.arange(m)])   # direction k, length m + k
+    # Each direction's rows whitened at its measured length: fixed, so that the system stays
+    # linear (whitening at the solved length would let the group shrink onto min_length).
+    whiten = np.concatenate([np.repeat(1.0 / (system.sigma * np.maximum(big_l, min_length)), 2), np.ones(m)])
+    return system.positions(_reweighted_lsq(a_mat, b_vec, whiten, owner, bounds, kernel, iterations))
+
+
+@dataclass
+class _DirectionSystem:
+    """The direction rows of the anchor's component: unknowns are the free panoramas' positions
+    (2 each, :attr:`num_xy` in all), then one length per pair; rows ``p_j - p_i - lambda d``."""
+
+    n: int
+    comp: list[int]
+    free: list[int]
+    pairs: list[tuple[int, int]]
+    sigma: np.ndarray       # [P] angular sigmas (rad)
+    rows: np.ndarray        # [2P, num_xy + P], unwhitened
+
+    @property
+    def num_xy(self) -> int:
+        return 2 * len(self.free)
+
+    def positions(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        out, reached = np.zeros((self.n, 2)), np.zeros(self.n, dtype=bool)
+        out[self.free] = x[: self.num_xy].reshape(-1, 2)
+        reached[self.comp] = True
+        return out, reached
+
+
+def _direction_system(n: int, directions: Mapping[tuple[int, int], tuple[np.ndarray, float]],
+                      anchor: int) -> "_DirectionSystem | None":
+    import networkx as nx
+
+    graph = nx.Graph(list(directions))
+    if anchor not in graph:
+        return None
+    comp = sorted(nx.node_connected_component(graph, anchor))
+    pairs = [p for p in directions if p[0] in comp and p[1] in comp]
+    free = [k for k in comp if k != anchor]
+    col = {k: 2 * c for c, k in enumerate(free)}
+    nx_ = 2 * len(free)
+    dd = np.array([np.asarray(directions[p][0], dtype=np.float64) / np.linalg.norm(directions[p][0]) for p in pairs])
+    ds = np.array([max(float(directions[p][1]), 1e-4) for p in pairs])
+    rows = np.zeros((2 * len(pairs), nx_ + len(pairs)))
     for k, (i, j) in enumerate(pairs):
         for axis in range(2):
-            r = a_dir[2 * k + axis]
+            r = rows[2 * k + axis]
             if j != anchor:
                 r[col[j] + axis] = 1.0
             if i != anchor:
                 r[col[i] + axis] = -1.0
             r[nx_ + k] = -dd[k, axis]
-    a_len = np.zeros((m, nx_ + m))
-    a_len[np.arange(m), nx_ + np.arange(m)] = 1.0 / (rel * big_l)
-    b_len = 1.0 / rel
-    a_mat = np.vstack([a_dir, a_len])
-    b_vec = np.concatenate([np.zeros(2 * m), b_len])
-    lower = np.maximum(float(min_length), float(min_ratio) * big_l)
-    bounds = (np.concatenate([np.full(nx_, -np.inf), lower]), np.full(nx_ + m, np.inf))
-    owner = np.concatenate([np.repeat(np.arange(m), 2), m + np.arange(m)])   # direction k, length m + k
-    weights = np.ones(2 * m)
-    # Each direction's rows whitened at its measured length: fixed, so that the system stays
-    # linear (whitening at the solved length would let the group shrink onto min_length).
-    whiten = np.concatenate([np.repeat(1.0 / (ds * np.maximum(big_l, min_length)), 2), np.ones(m)])
+    return _DirectionSystem(n, comp, free, pairs, ds, rows)
+
+
+def _reweighted_lsq(a_mat: np.ndarray, b_vec: np.ndarray, whiten: np.ndarray, owner: np.ndarray,
+                    bounds: tuple[np.ndarray, np.ndarray], kernel: float, iterations: int) -> np.ndarray:
+    """Bounded linear least squares of the rows ``whiten * (a_mat x - b_vec)``, iteratively
+    reweighted: Cauchy weights of width ``kernel`` on each owner's (a direction's, a length's)
+    whitened misfit, at most ``iterations`` rounds."""
+    from scipy.optimize import lsq_linear
+
+    weights = np.ones(int(owner.max()) + 1)
     for _ in range(iterations):
         row_scale = whiten * weights[owner]
-        x = lsq_linear(a_mat * row_scale[:, None], b_vec * row_scale, bounds=bounds, method="bvls").x
-        misfit = np.sqrt(np.bincount(owner, ((a_mat @ x - b_vec) * whiten) ** 2, minlength=2 * m))
+        x = lsq_linear(a_mat * row_scale[:, None], b_vec * row_scale, bounds=bounds, method="bvls").x   # exact, small
+        misfit = np.sqrt(np.bincount(owner, ((a_mat @ x - b_vec) * whiten) ** 2, minlength=len(weights)))
         new = 1.0 / np.sqrt(1.0 + (misfit / kernel) ** 2)
         if np.allclose(new, weights, atol=1e-4):
             break
         weights = new
-    out[free] = x[:nx_].reshape(-1, 2)
-    reached[comp] = True
-    return out, reached
+    return x

@@ -104,8 +104,9 @@ def test_directions_that_do_not_close_do_not_shrink_a_pair_to_a_point() -> None:
     xy = np.array([[0.0, 0.0], [4.4, 0.0], [2.5, 0.0]])
     turn = lambda d, deg: np.array([[np.cos(np.radians(deg)), -np.sin(np.radians(deg))],  # noqa: E731
                                     [np.sin(np.radians(deg)), np.cos(np.radians(deg))]]) @ d
-    dirs = {(0, 1): (turn(np.array([1.0, 0.0]), -4.0), 0.018), (0, 2): (turn(np.array([1.0, 0.0]), 5.0), 0.017),
-            (1, 2): (np.array([-1.0, 0.0]), 0.017)}
+    true_dir = {p: d for p, (d, _) in _directions(xy, [(0, 1), (0, 2), (1, 2)]).items()}
+    dirs = {(0, 1): (turn(true_dir[(0, 1)], -4.0), 0.018), (0, 2): (turn(true_dir[(0, 2)], 5.0), 0.017),
+            (1, 2): (true_dir[(1, 2)], 0.017)}
     lengths = {(0, 1): (3.8, 1.0), (0, 2): (1.9, 1.0), (1, 2): (1.9, 0.1)}
     got, _ = positions_from_directions_and_lengths(3, dirs, lengths, anchor=0)
     for (i, j), (length, _) in lengths.items():
