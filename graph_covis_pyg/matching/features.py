@@ -198,9 +198,9 @@ class KeypointExtractor:
     @property
     def model(self) -> Any:
         """The torch extractor, built on first use from the weights inside the wheel."""
-        import torch
-
         if self._model is None:
+            import torch
+
             lg = require_lightglue()
             s = self.settings
             if s.extractor == "aliked":

@@ -84,11 +84,10 @@ class Matcher:
         self.settings = self.extractor.settings
         self.device = device
         self.filter_threshold = filter_threshold
-        if not (depth_confidence == -1 or 0.0 < depth_confidence < 1.0):
-            raise ValueError(f"depth_confidence: expected a value in (0, 1) or -1, got {depth_confidence}")
+        for name, value in (("depth_confidence", depth_confidence), ("width_confidence", width_confidence)):
+            if not (value == -1 or 0.0 < value < 1.0):
+                raise ValueError(f"{name}: expected a value in (0, 1) or -1, got {value}")
         self.depth_confidence = depth_confidence
-        if not (width_confidence == -1 or 0.0 < width_confidence < 1.0):
-            raise ValueError(f"width_confidence: expected a value in (0, 1) or -1, got {width_confidence}")
         self.width_confidence = width_confidence
         self._lightglue = None
 

@@ -509,8 +509,8 @@ def geometric_pose_graph(
             return float(np.linalg.norm(shape[j] - shape[i]))
 
         # (1) the median over pairs of their floor-point length over the shape's
-        ratios = [lengths[p] / shape_len(*p) for p in lengths if reached[p[0]] and reached[p[1]]]
-        scale = float(np.median(ratios)) if ratios else None
+        measured = {p: lengths[p] for p in lengths if reached[p[0]] and reached[p[1]]}
+        scale = float(np.median([length / shape_len(*p) for p, length in measured.items()])) if measured else None
         if scale is None:       # (2) every pair's possible floor points at once: the lowest cluster
             pooled = [e.floor[(c[e.j] - c[e.i]) % 4] - math.log(shape_len(e.i, e.j)) for e in evidence
                       if (e.i, e.j) in directions and reached[e.i] and len(e.floor[(c[e.j] - c[e.i]) % 4])]
@@ -523,11 +523,9 @@ def geometric_pose_graph(
             scale = float(np.median([np.linalg.norm(model_xy[j] - model_xy[i]) / shape_len(i, j)
                                      for (i, j) in directions if reached[i] and reached[j]]))
         shape = shape * scale
-        measured = {p: lengths[p] for p in lengths if reached[p[0]] and reached[p[1]]}
         if measured:            # in metres: each floor-point length fixes its part of the shape
-            loose = params.loose_length_sigma
             priors = {p: (measured[p], params.length_sigma) if p in measured
-                      else (max(float(np.linalg.norm(shape[p[1]] - shape[p[0]])), 1e-3), loose)
+                      else (max(shape_len(*p), 1e-3), params.loose_length_sigma)
                       for p in directions if reached[p[0]] and reached[p[1]]}
             shape, _ = positions_from_directions_and_lengths(n, directions, priors, anchor=origin,
                                                              kernel=params.kernel)
