@@ -354,7 +354,8 @@ def predict_geometric(graphcovis: GroupPrediction, manhattan: Sequence[Any], mat
                       method: str = "geometric", evidence: Sequence[Any] | None = None) -> GroupPrediction:
     """The geometric solver (:func:`~graph_covis_pyg.posegraph.geometric.geometric_pose_graph`):
     rotations from the panoramas' lines and matches, translations from matches under them, the
-    Graph-CoVis prediction where geometry says nothing; in Graph-CoVis's origin frame.
+    Graph-CoVis prediction where geometry says nothing or where its poses fit the panoramas'
+    floor-wall boundaries (Graph-CoVis's) better (the layout check); in Graph-CoVis's origin frame.
 
     Args:
         graphcovis: :func:`predict_group`'s prediction of the group (the fallback and weak prior).
@@ -370,7 +371,7 @@ def predict_geometric(graphcovis: GroupPrediction, manhattan: Sequence[Any], mat
 
     poses, info = geometric_pose_graph(graphcovis.poses, graphcovis.covis, graphcovis.origin, list(manhattan), matches,
                                        camera_heights, DEFAULT_GEOMETRIC if params is None else params,
-                                       evidence=evidence)
+                                       evidence=evidence, boundary=graphcovis.boundary)
     return GroupPrediction(poses, graphcovis.origin, graphcovis.covis, graphcovis.boundary, hypotheses=None,
                            method=method, matching=info, manhattan=list(manhattan))
 

@@ -83,6 +83,12 @@ class GeometricParams:
         min_covis: a panorama no direction reaches is placed from the model's relative
             translations to the placed ones, weighted by their co-visibility, at least this.
         kernel: Cauchy kernel width (whitened units) of every factor.
+        layout_delta, layout_margin_m, layout_margin_rel: the layout check
+            (:mod:`~graph_covis_pyg.posegraph.layout`): given the panoramas' floor-wall boundaries,
+            the learned model's poses (snapped to the lines) replace the geometric ones where
+            their layout violation is lower by more than ``layout_delta``, a wall point being
+            inside another panorama's free floor by more than ``layout_margin_m`` and
+            ``layout_margin_rel`` of its range; ``layout_delta=inf`` turns the check off.
         trust_deg, trust_dir_deg, trust_margin, trust_min, trust_share, trusted_weight: trust in
             the learned model where the matches confirm it (:func:`trusted_panoramas`). A pair's
             matches are confident when their best hypothesis has at least ``min_inliers`` inliers
@@ -113,6 +119,9 @@ class GeometricParams:
     floor_min_points: int = 5
     min_covis: float = 0.1
     kernel: float = 2.0
+    layout_delta: float = 0.05
+    layout_margin_m: float = 0.3
+    layout_margin_rel: float = 0.2
     trust_deg: float = 15.0
     trust_dir_deg: float = 30.0
     trust_margin: int = 5
@@ -361,6 +370,11 @@ class GeometricInfo:
             points at the camera height) or ``"model"`` (the learned model's lengths).
         trusted: ``[N]`` whether the learned model was trusted on the panorama (the matches
             confirmed it and its yaw agreed with the lines, :func:`trusted_panoramas`).
+        layout: which answer the layout check kept: ``"geometric"``, ``"model"`` (the learned
+            model's poses snapped to the lines explain the boundaries better) or ``"none"``
+            (no check: no boundaries, or the model trusted everywhere).
+        layout_violation: the layout violations ``[geometric, model]`` of the two answers
+            (:func:`~graph_covis_pyg.posegraph.layout.layout_violation`; NaN: not measured).
     """
 
     rotation: list[str]
@@ -370,6 +384,8 @@ class GeometricInfo:
     hypotheses: list[int]
     scale: str = "model"
     trusted: list[bool] = dataclasses.field(default_factory=list)
+    layout: str = "none"
+    layout_violation: tuple[float, float] = (math.nan, math.nan)
 
     @property
     def contributed(self) -> bool:
@@ -391,13 +407,15 @@ class GeometricInfo:
         return {"rotation_cue": list(self.rotation), "position_cue": list(self.position),
                 "match_directions": [list(p) for p in self.directions],
                 "floor_lengths": [list(p) for p in self.floor_lengths], "scale_cue": self.scale,
-                "model_trusted": [bool(t) for t in self.trusted]}
+                "model_trusted": [bool(t) for t in self.trusted], "layout": self.layout,
+                "layout_violation": [None if not math.isfinite(v) else float(v) for v in self.layout_violation]}
 
 
 def geometric_pose_graph(
     model_poses: np.ndarray, covis: np.ndarray, origin: int, manhattan: Sequence["ManhattanYaw | None"],
     matches: Mapping[tuple[int, int], "PairMatches"], camera_heights: Sequence[float] | float,
     params: GeometricParams = DEFAULT_GEOMETRIC, evidence: Sequence[PairEvidence] | None = None,
+    boundary: np.ndarray | None = None,
 ) -> tuple[np.ndarray, GeometricInfo]:
     """Poses of a group from its lines and matches, the learned model's poses where they say nothing.
 
@@ -416,7 +434,10 @@ def geometric_pose_graph(
     (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions_and_lengths`), so
     that each length fixes the part of the shape it measures; (5) the panoramas no
     direction reaches, from the model's relative translations to the placed ones (least squares
-    weighted by co-visibility).
+    weighted by co-visibility); (6) with the panoramas' floor-wall ``boundary``, the layout check:
+    the model's poses snapped to the lines (:func:`~graph_covis_pyg.posegraph.snap.snap_poses`)
+    replace these where their walls cut less into each other's free floor
+    (:func:`~graph_covis_pyg.posegraph.layout.layout_violation`, :attr:`GeometricParams.layout_delta`).
 
     Args:
         model_poses: ``[N, 3]`` the learned model's ``origin_T_k`` (x m, y m, yaw rad).
@@ -428,6 +449,8 @@ def geometric_pose_graph(
         camera_heights: ``[N]`` or one camera height above the floor (metres).
         params: the settings.
         evidence: precomputed :func:`pair_evidence` of the pairs (default: computed here).
+        boundary: ``[N, W]`` each panorama's floor-wall boundary elevation per column (radians,
+            the model's), for the layout check; ``None``: no check.
 
     Returns:
         ``(poses [N, 3], info)``: ``origin_T_k`` (x m, y m, yaw rad) and :class:`GeometricInfo`.
@@ -561,5 +584,22 @@ def geometric_pose_graph(
     info = GeometricInfo(list(rot_cue), ["matches" if r else "model" for r in reached], sorted(directions),
                          sorted(lengths), [int(v) for v in c], scale_cue if reached.sum() >= 2 else "model",
                          [bool(t) for t in trusted])
-    world = np.concatenate([xy, yaws[:, None]], axis=1)
-    return in_origin_frame(world, origin), info
+    poses = in_origin_frame(np.concatenate([xy, yaws[:, None]], axis=1), origin)
+    if boundary is None or not math.isfinite(params.layout_delta):
+        return poses, info
+    # The layout check: the model's answer, snapped to the lines, where it explains the boundaries better.
+    from .layout import layout_violation
+    from .snap import snap_poses
+
+    model_snapped, snapped = snap_poses(model_poses, manhattan, origin, "auto")
+    kw = dict(margin_m=params.layout_margin_m, margin_rel=params.layout_margin_rel)
+    v_geo, v_model = (layout_violation(p, boundary, heights, **kw) for p in (poses, model_snapped))
+    info.layout_violation = (v_geo, v_model)
+    if math.isfinite(v_geo) and math.isfinite(v_model) and v_model + params.layout_delta < v_geo:
+        info.layout = "model"
+        info.rotation = ["lines+model" if s_ else "model" for s_ in snapped]
+        info.position = ["model"] * n
+        info.directions, info.floor_lengths, info.scale = [], [], "model"
+        return model_snapped, info
+    info.layout = "geometric"
+    return poses, info

@@ -219,3 +219,49 @@ def test_a_panorama_that_one_direction_reaches_is_placed_by_that_pairs_floor_len
     assert ate.max() < 0.15, ate
     d23 = np.linalg.norm(poses[3, :2] - poses[2, :2]) / np.linalg.norm(WORLD[3, :2] - WORLD[2, :2])
     assert abs(d23 - 1) < 0.05, d23
+
+
+def room_boundaries(world: np.ndarray, width: int = 256) -> np.ndarray:
+    """``[N, W]`` exact floor-wall boundaries of the test room's panoramas at ``world``."""
+    from types import SimpleNamespace
+
+    from graph_covis_pyg.geometry.labels import boundary_angles
+
+    room = SimpleNamespace(walls=np.array([[-1.5, -1.0], [5.5, -1.0], [5.5, 5.0], [-1.5, 5.0]]), occluders=[])
+    return np.stack([boundary_angles(room, SimpleNamespace(xy=p[:2], yaw=p[2], camera_height=HEIGHT), width)
+                     for p in world])
+
+
+def test_the_layout_check_keeps_the_model_where_wrong_matches_break_the_room() -> None:
+    """Pair (0, 1)'s matches of a wrong hypothesis, the model not trusted: the geometric answer turns
+    panorama 1 by 90°, its walls cut into the others' free floor, and the model's snapped poses
+    replace it; without boundaries the geometric answer stands."""
+    rng = np.random.default_rng(6)
+    mh = manhattan_of(WORLD, rng, noise_deg=0.1)
+    model = model_poses(WORLD, rng, yaw_deg=1.0, xy_m=0.05)
+    fake = WORLD.copy()
+    fake[1, 2] += math.pi / 2
+    matches = {(0, 1): group_matches(fake[:2], rng)[(0, 1)], **group_matches(WORLD, rng, pairs=[(0, 2), (2, 3)])}
+    params = GeometricParams(trust_min=0)
+    boundary = room_boundaries(in_frame(WORLD, 0))
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, matches, HEIGHT, params)
+    assert info.layout == "none"
+    assert np.max(relative_rotation_errors(poses, WORLD)) > 80       # the wrong hypothesis
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, matches, HEIGHT, params, boundary=boundary)
+    assert info.layout == "model" and info.position == ["model"] * 4
+    v_geo, v_model = info.layout_violation
+    assert v_model + params.layout_delta < v_geo
+    assert np.max(relative_rotation_errors(poses, WORLD)) < 1.0
+    np.testing.assert_allclose(poses, snap_poses(model, mh, 0, "auto")[0])
+    assert info.to_dict()["layout"] == "model"
+
+
+def test_the_layout_check_keeps_the_geometric_answer_where_the_model_is_far_off() -> None:
+    rng = np.random.default_rng(1)
+    model = model_poses(WORLD, rng, yaw_deg=35.0, xy_m=1.0)
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, manhattan_of(WORLD, rng),
+                                       group_matches(WORLD, rng), HEIGHT, boundary=room_boundaries(in_frame(WORLD, 0)))
+    assert info.layout == "geometric" and info.position == ["matches"] * 4
+    v_geo, v_model = info.layout_violation
+    assert v_geo < 0.02 < v_model
+    assert pose_errors(poses, WORLD)[0].max() < 0.15
