@@ -220,6 +220,9 @@ def predict_files(
             raise UsageError(f"--knn {knn}: expected a positive number of partners per panorama")
     spec = METHODS[method]
     ckpt_path = _resolve_checkpoint(checkpoint, method)
+    # What the method needs besides its model (matches, line segments) runs while the model loads.
+    matcher = _matcher(device) if spec.needs_matches else None
+    background = _Background(paths, matcher, lines=spec.lines or manhattan != "off")
     models, imgs = {}, None
     if spec.checkpoint is not None:
         model = _load_model(ckpt_path, method, device)
@@ -236,10 +239,50 @@ def predict_files(
     from .methods import run_method
 
     name = method if (manhattan == "off" or spec.lines) else method + MANHATTAN_SUFFIX
-    pred = run_method(name, imgs, models, paths=paths, camera_heights=camera_height,
-                      matcher=_matcher(device) if spec.needs_matches else None, origins=origins, knn=knn,
-                      manhattan=manhattan)
+    pair_memo, manhattan_memo = background.result()
+    pred = run_method(name, imgs, models, paths=paths, camera_heights=camera_height, matcher=matcher,
+                      origins=origins, knn=knn, manhattan=manhattan, pair_memo=pair_memo,
+                      manhattan_memo=manhattan_memo)
     return pred, ckpt_path
+
+
+class _Background:
+    """A group's feature matches and line segments, computed on a daemon thread from the start
+    (torch and OpenCV release the GIL), so that they overlap the model's loading; :meth:`result`
+    waits for them and re-raises what failed. A daemon thread: an error on the main thread
+    (a bad checkpoint, say) exits at once instead of waiting for the matches."""
+
+    def __init__(self, paths: Sequence[Path], matcher: Any, lines: bool) -> None:
+        import threading
+
+        self.pair_memo: dict = {}
+        self.manhattan_memo: dict = {}
+        self._error: BaseException | None = None
+        self._jobs = []
+        if matcher is not None:
+            from .matching.edges import match_group_pairs
+
+            self._jobs.append(lambda: match_group_pairs(matcher, paths, self.pair_memo))
+        if lines:
+            from .posegraph.snap import manhattan_of_files
+
+            self._jobs.append(lambda: manhattan_of_files(paths, self.manhattan_memo))
+        self._thread = threading.Thread(target=self._run, name="graph-covis-prefetch", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            for job in self._jobs:
+                job()
+        except BaseException as exc:  # re-raised on the main thread by result()
+            self._error = exc
+
+    def result(self) -> tuple[dict, dict]:
+        """``(pair memo, Manhattan memo)`` for :class:`~graph_covis_pyg.methods.GroupRun`."""
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self.pair_memo, self.manhattan_memo
 
 
 def _matcher(device: str) -> Any:
@@ -258,7 +301,9 @@ def prediction_to_dict(
     plus ``message_edges: [[source, target], ...]`` for a k-NN prediction (``--knn``) and
     ``matching`` for ``matches`` / ``hybrid`` / ``geometric`` (the pairs whose match factors or
     directions were used, ``matching_contributed``; ``connected`` for ``matches`` and
-    ``geometric``; ``scale_cue`` for ``geometric``, ``"floor"`` or ``"model"``). ``geometric``
+    ``geometric``; ``scale_cue`` for ``geometric``, ``"floor"`` or ``"model"``, and ``layout``,
+    which answer the layout check kept, with ``layout_violation``, both answers' violations,
+    :class:`~graph_covis_pyg.posegraph.geometric.GeometricInfo`). ``geometric``
     poses carry ``cues: {rotation, position, model_trusted, yaw_mod90_deg}``, what fixed each pose
     (:data:`~graph_covis_pyg.posegraph.geometric.ROTATION_CUES`,
     :data:`~graph_covis_pyg.posegraph.geometric.POSITION_CUES`; ``model_trusted``: the matches confirmed the learned
@@ -297,6 +342,9 @@ def prediction_to_dict(
         cues = getattr(info, "rotation", None)
         if cues is not None:            # the geometric solver: what fixed each pose
             record["matching"]["scale_cue"] = info.scale
+            record["matching"]["layout"] = info.layout
+            record["matching"]["layout_violation"] = [None if not np.isfinite(v) else float(v)
+                                                      for v in info.layout_violation]
             answers = pred.manhattan or [None] * len(poses)
             trusted = list(info.trusted) or [False] * len(poses)
             for pose, rot, pos, m, t in zip(poses, info.rotation, info.position, answers, trusted):
@@ -340,6 +388,10 @@ def format_prediction(record: dict[str, Any]) -> str:
             trusted = [str(k) for k, c in enumerate(cues) if c and c.get("model_trusted")]
             if trusted:
                 lines.append(f"the matches confirmed the model and it was trusted on {', '.join(trusted)}")
+            if info.get("layout") == "model":
+                v = info.get("layout_violation") or [None, None]
+                lines.append("the layout check kept the model's poses snapped to the lines: their walls cut less into "
+                             f"each other's free floor ({100 * v[1]:.0f}% of wall points against {100 * v[0]:.0f}%)")
         elif "connected" in info and not all(info["connected"]):
             lines.append("not connected to the origin by matches (placed at the origin): "
                          + ", ".join(str(k) for k, c in enumerate(info["connected"]) if not c))
