@@ -255,7 +255,8 @@ def matching_summary(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[str
         records ``"geometric_rotation"`` (cue -> share of panoramas), ``"geometric_position_matches"``
         (share of panoramas placed by matches), ``"geometric_scale_floor"`` (share of groups whose
         scale came from floor points), ``"geometric_model_trusted"`` (share of panoramas where the
-        matches confirmed the learned model and it was trusted) and ``"geometric_rre_within_2deg"`` (share of pairs); empty
+        matches confirmed the learned model and it was trusted), ``"geometric_layout_model"`` (share
+        of groups where the layout check kept the model's poses) and ``"geometric_rre_within_2deg"`` (share of pairs); empty
         without those records.
     """
     out: dict[str, dict[str, Any]] = {}
@@ -283,6 +284,7 @@ def matching_summary(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[str
                         "geometric_rotation": {c: rot.count(c) / len(rot) for c in sorted(set(rot))} if rot else {},
                         "geometric_position_matches": pos.count("matches") / len(pos) if pos else 0.0,
                         "geometric_scale_floor": sum(r.get("scale_cue") == "floor" for r in gsel) / len(gsel),
+                        "geometric_layout_model": sum(r.get("layout") == "model" for r in gsel) / len(gsel),
                         "geometric_model_trusted": sum(trust) / len(trust) if trust else 0.0,
                         "geometric_rre_within_2deg": float(np.mean(rre < 2.0)) if len(rre) else 0.0})
         out[str(key)] = row
@@ -300,7 +302,7 @@ def format_matching_summary(summary: Mapping[str, Mapping[str, Any]], markdown: 
             for k, v in summary.items()]
     if any("geometric_rotation" in v for v in summary.values()):
         head += ["Geometric: yaw by lines+matches / lines+model / other", "model trusted", "placed by matches",
-                 "scale from floor", "pairs RRE < 2°"]
+                 "scale from floor", "layout kept model", "pairs RRE < 2°"]
         for row, v in zip(body, summary.values()):
             rot = v.get("geometric_rotation", {})
             other = max(1.0 - rot.get("lines+matches", 0.0) - rot.get("lines+model", 0.0), 0.0)
@@ -308,6 +310,7 @@ def format_matching_summary(summary: Mapping[str, Mapping[str, Any]], markdown: 
                     f"{100 * other:.0f}%", f"{100 * v.get('geometric_model_trusted', 0.0):.0f}%",
                     f"{100 * v.get('geometric_position_matches', 0.0):.0f}%",
                     f"{100 * v.get('geometric_scale_floor', 0.0):.0f}%",
+                    f"{100 * v.get('geometric_layout_model', 0.0):.0f}%",
                     f"{100 * v.get('geometric_rre_within_2deg', 0.0):.0f}%"]
     title = "Share of groups where feature matching contributed"
     if markdown:

@@ -451,7 +451,7 @@ def test_matching_rows_tabulate_after_the_paper_methods_and_are_counted() -> Non
     # the geometric records: what fixed each pose, counted per size
     geo = [dict(r, rotation_cue=["lines+matches"] * (r["size"] - 1) + ["model"], position_cue=["matches"] * r["size"],
                 scale_cue="floor" if r["group"] == 0 else "model", rre_deg=[0.5, 3.0, 1.0][: r["size"]],
-                model_trusted=[r["size"] == 4] * r["size"])
+                model_trusted=[r["size"] == 4] * r["size"], layout="model" if r["size"] == 4 else "geometric")
            for r in recs if r["method"] == "geometric"]
     g = matching_summary(geo)
     assert g["3"]["geometric_rotation"] == {"lines+matches": 2 / 3, "model": 1 / 3}
@@ -460,3 +460,5 @@ def test_matching_rows_tabulate_after_the_paper_methods_and_are_counted() -> Non
     assert "67% / 0% / 33%" in format_matching_summary(g)
     assert g["3"]["geometric_model_trusted"] == 0.0 and g["4"]["geometric_model_trusted"] == 1.0
     assert g["all"]["geometric_model_trusted"] == 4 / 10       # per panorama: 4 of 3 + 3 + 4
+    assert g["3"]["geometric_layout_model"] == 0.0 and g["4"]["geometric_layout_model"] == 1.0
+    assert g["all"]["geometric_layout_model"] == 1 / 3         # per group
