@@ -322,7 +322,7 @@ class UprightPose:
         yaw_std, direction_std: 1-sigma uncertainty (radians) of ``yaw`` and of the angle of
             ``direction``, from the least-squares covariance scaled by the residual variance.
         residual_rms: root mean square angular epipolar error of the inliers (radians).
-        iterations: RANSAC samples drawn (for a known yaw: candidate directions scored).
+        iterations: RANSAC samples drawn.
     """
 
     yaw: float
@@ -610,58 +610,32 @@ def upright_scale_from_floor(
 # ----------------------------------------------------------------------------
 # Known rotation
 # ----------------------------------------------------------------------------
-def _depths_many(phi: np.ndarray, f_i: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_depths` of match ``k`` under its own direction ``phi[k]``: ``f_i, g [K, 3]``
-    (``g`` already turned by the yaw), ``phi [K]``."""
-    t = np.column_stack([np.cos(phi), np.sin(phi), np.zeros(len(phi))])
-    c = np.einsum("ij,ij->i", f_i, g)
-    ti, tj = np.einsum("ij,ij->i", f_i, t), np.einsum("ij,ij->i", g, t)
-    det = 1.0 - c * c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return (ti - c * tj) / det, (c * ti - tj) / det, np.arctan2(np.linalg.norm(np.cross(f_i, g), axis=1), c)
-
-
-def _msac_many(yaw: float, phis: np.ndarray, f_i: np.ndarray, g: np.ndarray, th: float) -> np.ndarray:
-    """``[K]`` MSAC cost (sum of ``min(r^2, th^2)`` over the ``M`` matches) of each direction
-    ``phis [K]``, with the residuals and the cheirality of :func:`solve_direction_known_yaw`:
-    ``f_i, g [M, 3]``, ``g`` already turned by ``yaw``."""
-    t = np.stack([np.cos(phis), np.sin(phis), np.zeros(len(phis))], axis=1)     # [K, 3]
-    tg, tf = g @ t.T, f_i @ t.T                                                   # [M, K]
-    e = np.cross(g, f_i) @ t.T                                                    # f_i . (t x g)
-    d = np.sqrt(np.maximum(2.0 - tg * tg - tf * tf, 0.0))
-    c = np.einsum("ij,ij->i", f_i, g)[:, None]
-    det = 1.0 - c * c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = np.abs(e) / d
-        lam_i, lam_j = (tf - c * tg) / det, (c * tf - tg) / det
-    ray = np.arctan2(np.linalg.norm(np.cross(f_i, g), axis=1), c[:, 0])[:, None]
-    front = ((lam_i > 0) & (lam_j > 0)) | (ray < th)
-    r = np.where(front & np.isfinite(r) & (d >= 1e-9), r, np.inf)
-    return np.minimum(r * r, th * th).sum(axis=0)
-
-
 def solve_direction_known_yaw(
     f_i: np.ndarray,
     f_j: np.ndarray,
     yaw: float,
     threshold_deg: float = 1.0,
     min_inliers: int = 5,
+    confidence: float = 0.999,
+    max_iterations: int = 200,
+    rng: np.random.Generator | int | None = None,
 ) -> UprightPose | None:
     """Baseline direction of two upright panoramas whose relative ``yaw`` is known.
 
     With the rotation fixed, the epipolar constraint ``f_i · (t × Rz(yaw) f_j) = 0`` leaves one
     degree of freedom, the angle ``phi`` of ``t``, so one match is a minimal sample: ``t`` is
     horizontal and normal to ``f_i × Rz(yaw) f_j``, its sign the one that puts the point in front
-    of both cameras. So every match's direction is scored, none sampled (MSAC over all matches
-    at once, deterministic), and least squares on ``phi`` alone refines the three best; inliers
-    as in :func:`solve_upright_pose` (angular epipolar error below ``threshold_deg``, in front of
-    both cameras or at infinity).
+    of both cameras. LO-RANSAC (:func:`~.robust.ransac`, MSAC score) over that solver, inliers as
+    in :func:`solve_upright_pose` (angular epipolar error below ``threshold_deg``, in front of
+    both cameras or at infinity), then least squares on ``phi`` alone.
 
     Args:
         f_i, f_j: ``[M, 3]`` bearings of ``M`` matches in cameras ``i`` and ``j``.
         yaw: the yaw of ``i_T_j`` (radians), e.g. one of the Manhattan hypotheses.
         threshold_deg: inlier threshold on the angular epipolar error (degrees).
         min_inliers: fewer inliers than this gives ``None``.
+        confidence, max_iterations: RANSAC's confidence and bound on the samples.
+        rng: seed or generator of the sampling (``None``: seed 0).
 
     Returns:
         :class:`UprightPose` with ``yaw`` as given and ``yaw_std = 0`` (its ``inliers`` feed
@@ -687,13 +661,15 @@ def solve_direction_known_yaw(
         front = ((lam_i > 0) & (lam_j > 0)) | (angle < th)
         return np.where(front & np.isfinite(r), r, np.inf)
 
-    def solve() -> np.ndarray:
-        """``[K]`` the direction of every match's epipolar plane, signed by its cheirality."""
-        keep = np.hypot(normals[:, 0], normals[:, 1]) >= 1e-9
-        phi = np.arctan2(normals[keep, 0], -normals[keep, 1])
-        lam_i, lam_j, _ = _depths_many(phi, a[keep], b[keep])
-        front, back = (lam_i > 0) & (lam_j > 0), (lam_i < 0) & (lam_j < 0)
-        return np.concatenate([phi[front], wrap_angle(phi[back] + math.pi)])
+    def solve(idx: np.ndarray) -> list[float]:
+        nx_, ny_ = normals[idx[0], 0], normals[idx[0], 1]
+        if math.hypot(nx_, ny_) < 1e-9:
+            return []
+        phi = math.atan2(nx_, -ny_)
+        lam = np.concatenate(_depths(yaw, phi, a[idx], b_own[idx])[:2])
+        if not np.all(np.isfinite(lam)):
+            return []
+        return [phi] if np.all(lam > 0) else [float(wrap_angle(phi + math.pi))] if np.all(lam < 0) else []
 
     def fit(phi: float, inl: np.ndarray) -> tuple[float, float]:
         fa, fb = a[inl], b_own[inl]
@@ -710,33 +686,15 @@ def solve_direction_known_yaw(
         var = float(r @ r) / max(len(r) - 1, 1) / h if h > 1e-12 else math.inf
         return float(wrap_angle(x[0])), var
 
-    def msac(phi: float) -> tuple[float, np.ndarray]:
-        r = residuals(phi)
-        return float(np.minimum(r * r, th * th).sum()), r < th
+    def refine(phi: float, inl: np.ndarray) -> float | None:
+        return fit(phi, inl)[0] if inl.sum() >= 2 else None
 
-    # One match is a minimal sample, so every one is tried (no sampling): the MSAC cost of each
-    # candidate direction over all matches at once, then least squares from the best few.
-    phis = solve()
-    if len(phis) == 0:
+    seed = 0 if rng is None else rng
+    result = ransac(len(valid), 1, solve, residuals, th, refine=refine, multi=True, confidence=confidence,
+                    max_iterations=max_iterations, seed=seed)
+    if result is None or result.num_inliers < min_inliers:
         return None
-    cost = np.concatenate([_msac_many(yaw, phis[k:k + 256], a, b, th) for k in range(0, len(phis), 256)])
-    best: tuple[float, float, np.ndarray] | None = None
-    for k in np.argsort(cost, kind="stable")[:3]:
-        phi = float(phis[k])
-        c, inl = msac(phi)
-        for _ in range(3):              # local optimisation: refit on the inliers while it lowers the cost
-            if inl.sum() < 2:
-                break
-            new_phi = fit(phi, inl)[0]
-            new_c, new_inl = msac(new_phi)
-            if new_c >= c - 1e-12:
-                break
-            phi, c, inl = new_phi, new_c, new_inl
-        if best is None or c < best[0]:
-            best = (c, phi, inl)
-    _, phi, inl = best
-    if inl.sum() < min_inliers:
-        return None
+    phi, inl = float(result.model), result.inliers
     for _ in range(3):
         phi, var = fit(phi, inl)
         new = residuals(phi) < th
@@ -759,4 +717,4 @@ def solve_direction_known_yaw(
     r = residuals(phi)[inl]
     return UprightPose(yaw=float(wrap_angle(yaw)), direction=np.array([math.cos(phi), math.sin(phi)]), inliers=inliers,
                        yaw_std=0.0, direction_std=float(math.sqrt(var)), residual_rms=float(np.sqrt(np.mean(r * r))),
-                       iterations=len(phis))
+                       iterations=result.iterations)

@@ -26,8 +26,6 @@ ALLOWED = {
     ("graph_covis_pyg/geometry/upright.py", "solve_upright_minimal"): "translation angle phi of a null vector",
     ("graph_covis_pyg/geometry/upright.py", "UprightPose.phi"): "translation angle phi of the unit baseline",
     ("graph_covis_pyg/geometry/upright.py", "solve_direction_known_yaw.solve"): "translation angle phi normal to an epipolar plane",
-    ("graph_covis_pyg/geometry/upright.py", "_depths_many"): "angle between two rays (|cross|, dot)",
-    ("graph_covis_pyg/geometry/upright.py", "_msac_many"): "angle between two rays (|cross|, dot)",
     ("graph_covis_pyg/geometry/manhattan.py", "line_segments"): "angular length of a segment (|cross|, dot)",
     ("graph_covis_pyg/geometry/manhattan.py", "yaw_from_segments"): "4x angle of floor-plane line directions, circular mean",
     ("graph_covis_pyg/geometry/manhattan.py", "mean_mod90"): "circular mean of yaw offsets modulo 90 degrees",

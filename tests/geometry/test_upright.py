@@ -263,20 +263,6 @@ def test_direction_known_yaw_recovers_the_baseline_from_half_outliers() -> None:
     assert s is not None and abs(s / float(np.linalg.norm(truth()[2][:2])) - 1) < 0.02
 
 
-def test_direction_known_yaw_tries_every_match_so_the_order_does_not_matter() -> None:
-    """Every match is a minimal sample and all are scored: the answer does not depend on the
-    matches' order (no sampling), and a baseline that only a tenth of the matches support is found."""
-    yaw, phi, _ = truth()
-    f_i, f_j, _ = matches(300, outlier_ratio=0.9, noise_deg=0.2, seed=11)
-    pose = solve_direction_known_yaw(f_i, f_j, yaw)
-    assert pose is not None and angle_deg(pose.phi, phi) < 0.5 and pose.num_inliers >= 25
-    order = np.random.default_rng(0).permutation(len(f_i))
-    again = solve_direction_known_yaw(f_i[order], f_j[order], yaw)
-    assert again is not None and again.num_inliers == pose.num_inliers
-    assert angle_deg(again.phi, pose.phi) < 1e-6
-    np.testing.assert_array_equal(again.inliers, pose.inliers[order])
-
-
 def test_direction_known_yaw_counts_fewer_inliers_under_a_wrong_hypothesis() -> None:
     yaw, _, _ = truth()
     f_i, f_j, _ = matches(400, outlier_ratio=0.3, noise_deg=0.2, seed=5)
