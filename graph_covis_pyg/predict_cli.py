@@ -220,9 +220,6 @@ def predict_files(
             raise UsageError(f"--knn {knn}: expected a positive number of partners per panorama")
     spec = METHODS[method]
     ckpt_path = _resolve_checkpoint(checkpoint, method)
-    # What the method needs besides its model (matches, line segments) runs while the model loads.
-    matcher = _matcher(device) if spec.needs_matches else None
-    background = _Background(paths, matcher, lines=spec.lines or manhattan != "off")
     models, imgs = {}, None
     if spec.checkpoint is not None:
         model = _load_model(ckpt_path, method, device)
@@ -239,50 +236,10 @@ def predict_files(
     from .methods import run_method
 
     name = method if (manhattan == "off" or spec.lines) else method + MANHATTAN_SUFFIX
-    pair_memo, manhattan_memo = background.result()
-    pred = run_method(name, imgs, models, paths=paths, camera_heights=camera_height, matcher=matcher,
-                      origins=origins, knn=knn, manhattan=manhattan, pair_memo=pair_memo,
-                      manhattan_memo=manhattan_memo)
+    pred = run_method(name, imgs, models, paths=paths, camera_heights=camera_height,
+                      matcher=_matcher(device) if spec.needs_matches else None, origins=origins, knn=knn,
+                      manhattan=manhattan)
     return pred, ckpt_path
-
-
-class _Background:
-    """A group's feature matches and line segments, computed on a daemon thread from the start
-    (torch and OpenCV release the GIL), so that they overlap the model's loading; :meth:`result`
-    waits for them and re-raises what failed. A daemon thread: an error on the main thread
-    (a bad checkpoint, say) exits at once instead of waiting for the matches."""
-
-    def __init__(self, paths: Sequence[Path], matcher: Any, lines: bool) -> None:
-        import threading
-
-        self.pair_memo: dict = {}
-        self.manhattan_memo: dict = {}
-        self._error: BaseException | None = None
-        self._jobs = []
-        if matcher is not None:
-            from .matching.edges import match_group_pairs
-
-            self._jobs.append(lambda: match_group_pairs(matcher, paths, self.pair_memo))
-        if lines:
-            from .posegraph.snap import manhattan_of_files
-
-            self._jobs.append(lambda: manhattan_of_files(paths, self.manhattan_memo))
-        self._thread = threading.Thread(target=self._run, name="graph-covis-prefetch", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        try:
-            for job in self._jobs:
-                job()
-        except BaseException as exc:  # re-raised on the main thread by result()
-            self._error = exc
-
-    def result(self) -> tuple[dict, dict]:
-        """``(pair memo, Manhattan memo)`` for :class:`~graph_covis_pyg.methods.GroupRun`."""
-        self._thread.join()
-        if self._error is not None:
-            raise self._error
-        return self.pair_memo, self.manhattan_memo
 
 
 def _matcher(device: str) -> Any:
