@@ -299,9 +299,8 @@ def prediction_to_dict(
         cues = getattr(info, "rotation", None)
         if cues is not None:            # the geometric solver: what fixed each pose
             record["matching"]["scale_cue"] = info.scale
-            record["matching"]["layout"] = info.layout
-            record["matching"]["layout_violation"] = [None if not np.isfinite(v) else float(v)
-                                                      for v in info.layout_violation]
+            fields = info.to_dict()
+            record["matching"].update(layout=fields["layout"], layout_violation=fields["layout_violation"])
             answers = pred.manhattan or [None] * len(poses)
             trusted = list(info.trusted) or [False] * len(poses)
             for pose, rot, pos, m, t in zip(poses, info.rotation, info.position, answers, trusted):
@@ -345,8 +344,8 @@ def format_prediction(record: dict[str, Any]) -> str:
             trusted = [str(k) for k, c in enumerate(cues) if c and c.get("model_trusted")]
             if trusted:
                 lines.append(f"the matches confirmed the model and it was trusted on {', '.join(trusted)}")
-            if info.get("layout") == "model":
-                v = info.get("layout_violation") or [None, None]
+            if info.get("layout") == "model":        # both violations are measured when the model is kept
+                v = info["layout_violation"]
                 lines.append("the layout check kept the model's poses snapped to the lines: their walls cut less into "
                              f"each other's free floor ({100 * v[1]:.0f}% of wall points against {100 * v[0]:.0f}%)")
         elif "connected" in info and not all(info["connected"]):

@@ -20,7 +20,7 @@ from typing import Sequence
 import numpy as np
 
 from ..geometry.frames import (azimuth_to_column, azimuth_to_direction, column_azimuths, direction_to_azimuth,
-                               floor_range_from_boundary, se2_relative)
+                               floor_range_from_boundary, se2_apply, se2_relative)
 
 __all__ = ["free_space_violations", "layout_violation"]
 
@@ -67,9 +67,7 @@ def free_space_violations(poses: np.ndarray, boundary: np.ndarray, camera_height
         for j in range(n):
             if i == j:
                 continue
-            rel = se2_relative(poses[i], poses[j])                     # i_T_j
-            c, s = math.cos(rel[2]), math.sin(rel[2])
-            p = local[j] @ np.array([[c, s], [-s, c]]) + rel[:2]       # j's wall points in i's frame, [W, 2]
+            p = se2_apply(se2_relative(poses[i], poses[j]), local[j])     # j's wall points in i's frame, [W, 2]
             rho = np.hypot(p[:, 0], p[:, 1])
             seen = np.isfinite(rho)
             col = np.floor(azimuth_to_column(direction_to_azimuth(p[seen]), width)).astype(int) % width
