@@ -254,7 +254,9 @@ def matching_summary(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[str
         "matches_fully_connected", "matches_fully_connected_share"}}``, plus with ``geometric``
         records ``"geometric_rotation"`` (cue -> share of panoramas), ``"geometric_position_matches"``
         (share of panoramas placed by matches), ``"geometric_scale_floor"`` (share of groups whose
-        scale came from floor points), ``"geometric_model_trusted"`` (share of panoramas where the
+        scale came from the floor: matched floor points or floor lines), ``"geometric_lengths"``
+        (``{"floor points", "floor lines"}`` -> share of the pairs with a match direction whose
+        length came from it), ``"geometric_model_trusted"`` (share of panoramas where the
         matches confirmed the learned model and it was trusted), ``"geometric_layout_model"`` (share
         of groups where the layout check kept the model's poses) and ``"geometric_rre_within_2deg"`` (share of pairs); empty
         without those records.
@@ -280,10 +282,14 @@ def matching_summary(records: Sequence[Mapping[str, Any]]) -> dict[str, dict[str
             pos = [c for r in gsel for c in r.get("position_cue", [])]
             trust = [bool(t) for r in gsel for t in r.get("model_trusted", [])]
             rre = np.concatenate([np.asarray(r.get("rre_deg", []), dtype=np.float64) for r in gsel])
+            dirs = sum(len(r.get("match_directions", [])) for r in gsel)
             row.update({"groups": len(sel) or len(gsel),
                         "geometric_rotation": {c: rot.count(c) / len(rot) for c in sorted(set(rot))} if rot else {},
                         "geometric_position_matches": pos.count("matches") / len(pos) if pos else 0.0,
                         "geometric_scale_floor": sum(r.get("scale_cue") == "floor" for r in gsel) / len(gsel),
+                        "geometric_lengths": {k: sum(len(r.get(f, [])) for r in gsel) / dirs if dirs else 0.0
+                                              for k, f in (("floor points", "floor_lengths"),
+                                                           ("floor lines", "line_lengths"))},
                         "geometric_layout_model": sum(r.get("layout") == "model" for r in gsel) / len(gsel),
                         "geometric_model_trusted": sum(trust) / len(trust) if trust else 0.0,
                         "geometric_rre_within_2deg": float(np.mean(rre < 2.0)) if len(rre) else 0.0})
@@ -302,7 +308,7 @@ def format_matching_summary(summary: Mapping[str, Mapping[str, Any]], markdown: 
             for k, v in summary.items()]
     if any("geometric_rotation" in v for v in summary.values()):
         head += ["Geometric: yaw by lines+matches / lines+model / other", "model trusted", "placed by matches",
-                 "scale from floor", "layout kept model", "pairs RRE < 2°"]
+                 "scale from floor", "lengths by floor points / floor lines", "layout kept model", "pairs RRE < 2°"]
         for row, v in zip(body, summary.values()):
             rot = v.get("geometric_rotation", {})
             other = max(1.0 - rot.get("lines+matches", 0.0) - rot.get("lines+model", 0.0), 0.0)
@@ -310,6 +316,7 @@ def format_matching_summary(summary: Mapping[str, Mapping[str, Any]], markdown: 
                     f"{100 * other:.0f}%", f"{100 * v.get('geometric_model_trusted', 0.0):.0f}%",
                     f"{100 * v.get('geometric_position_matches', 0.0):.0f}%",
                     f"{100 * v.get('geometric_scale_floor', 0.0):.0f}%",
+                    " / ".join(f"{100 * x:.0f}%" for x in v.get("geometric_lengths", {}).values()) or "-",
                     f"{100 * v.get('geometric_layout_model', 0.0):.0f}%",
                     f"{100 * v.get('geometric_rre_within_2deg', 0.0):.0f}%"]
     title = "Share of groups where feature matching contributed"

@@ -258,7 +258,9 @@ def prediction_to_dict(
     plus ``message_edges: [[source, target], ...]`` for a k-NN prediction (``--knn``) and
     ``matching`` for ``matches`` / ``hybrid`` / ``geometric`` (the pairs whose match factors or
     directions were used, ``matching_contributed``; ``connected`` for ``matches`` and
-    ``geometric``; ``scale_cue`` for ``geometric``, ``"floor"`` or ``"model"``, and ``layout``,
+    ``geometric``; ``scale_cue`` for ``geometric``, ``"floor"`` or ``"model"``, with
+    ``floor_lengths`` and ``line_lengths``, the pairs whose length came from matched floor points
+    and from the two panoramas' floor lines, and ``layout``,
     which answer the layout check kept, with ``layout_violation``, both answers' violations,
     :class:`~graph_covis_pyg.posegraph.geometric.GeometricInfo`). ``geometric``
     poses carry ``cues: {rotation, position, model_trusted, yaw_mod90_deg}``, what fixed each pose
@@ -300,7 +302,8 @@ def prediction_to_dict(
         if cues is not None:            # the geometric solver: what fixed each pose
             record["matching"]["scale_cue"] = info.scale
             fields = info.to_dict()
-            record["matching"].update(layout=fields["layout"], layout_violation=fields["layout_violation"])
+            record["matching"].update({k: fields[k] for k in ("floor_lengths", "line_lengths", "layout",
+                                                              "layout_violation")})
             answers = pred.manhattan or [None] * len(poses)
             trusted = list(info.trusted) or [False] * len(poses)
             for pose, rot, pos, m, t in zip(poses, info.rotation, info.position, answers, trusted):
@@ -340,7 +343,7 @@ def format_prediction(record: dict[str, Any]) -> str:
         if any(c is not None for c in cues):
             lines.append("what fixed each pose (rotation / position): "
                          + ", ".join(f"{k}: {c['rotation']} / {c['position']}" for k, c in enumerate(cues) if c)
-                         + f"; metric scale from {'floor points' if info.get('scale_cue') == 'floor' else 'the model'}")
+                         + f"; metric scale from {_scale_text(info)}")
             trusted = [str(k) for k, c in enumerate(cues) if c and c.get("model_trusted")]
             if trusted:
                 lines.append(f"the matches confirmed the model and it was trusted on {', '.join(trusted)}")
@@ -357,6 +360,16 @@ def format_prediction(record: dict[str, Any]) -> str:
     for i, row in enumerate(record["covis"]):
         lines.append(f"{f'[{i}]':>5}" + "".join(f"{v:>6.2f}" for v in row))
     return "\n".join(lines)
+
+
+def _scale_text(info: dict[str, Any]) -> str:
+    """Where the geometric solver's metric scale came from, in words."""
+    if info.get("scale_cue") != "floor":
+        return "the model"
+    parts = [f"{what} on {', '.join(f'{i}-{j}' for i, j in info[key])}"
+             for key, what in (("floor_lengths", "matched floor points"), ("line_lengths", "floor lines"))
+             if info.get(key)]
+    return "the floor (" + "; ".join(parts) + ")" if parts else "the floor"
 
 
 def _plot(pred: "GroupPrediction", record: dict[str, Any], path: Path, camera_height: float) -> None:

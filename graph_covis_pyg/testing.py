@@ -149,3 +149,37 @@ def random_group(n: int, seed: int, image_height: int = 64, width: int = 16):
         score=torch.full((e,), 0.5),
         num_nodes=n,
     )
+
+
+def floor_line_segments(pose: np.ndarray, corners: np.ndarray, camera_height: float, pieces: int = 6,
+                        extra: Any = ()) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The floor-wall edges of a polygonal room as a panorama at ``pose`` sees them, exactly, as
+    :class:`~graph_covis_pyg.geometry.manhattan.LineSegments` fields.
+
+    Args:
+        pose: ``world_T_pano [3]`` (x m, y m, yaw rad).
+        corners: ``[K, 2]`` the room's corners (metres, world frame, in order).
+        camera_height: the camera's height above the floor (metres).
+        pieces: segments per edge.
+        extra: more horizontal lines ``(a [2], b [2], z)`` (metres; ``z`` above the floor).
+
+    Returns:
+        ``normal, start, end [M, 3]`` (great-circle normals and end bearings, pano frame) and
+        ``length [M]`` (radians).
+    """
+    from .geometry.frames import se2_apply, se2_inverse
+
+    corners = np.asarray(corners, dtype=np.float64)
+    lines = [(corners[k], corners[(k + 1) % len(corners)], 0.0) for k in range(len(corners))] + list(extra)
+    starts, ends = [], []
+    for a, b, z in lines:
+        pts = a[None] + np.linspace(0.0, 1.0, pieces + 1)[:, None] * (np.asarray(b) - a)[None]
+        local = se2_apply(se2_inverse(np.asarray(pose, dtype=np.float64)), pts)
+        v = np.column_stack([local, np.full(len(local), z - camera_height)])
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        starts.append(v[:-1])
+        ends.append(v[1:])
+    start, end = np.concatenate(starts), np.concatenate(ends)
+    cross = np.cross(start, end)
+    sine = np.linalg.norm(cross, axis=1)
+    return cross / sine[:, None], start, end, np.arctan2(sine, np.sum(start * end, axis=1))

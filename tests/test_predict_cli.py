@@ -445,6 +445,9 @@ def test_predict_matches_and_hybrid_write_json_and_plot(work, monkeypatch, capsy
     assert rec["method"] == "geometric" and rec["matching"]["scale_cue"] in ("floor", "model")
     assert rec["matching"]["layout"] in ("geometric", "model", "none")      # the layout check, on the model's boundaries
     assert len(rec["matching"]["layout_violation"]) == 2
+    for key in ("floor_lengths", "line_lengths"):        # the pairs whose length each floor cue measured
+        assert all(len(p) == 2 and p[0] < p[1] for p in rec["matching"][key])
+    assert set(map(tuple, rec["matching"]["floor_lengths"])).isdisjoint(map(tuple, rec["matching"]["line_lengths"]))
     from graph_covis_pyg.posegraph.geometric import POSITION_CUES, ROTATION_CUES
 
     for p in rec["poses"]:
@@ -562,3 +565,12 @@ def test_manhattan_snap_sets_relative_yaws_to_the_line_segments_and_off_keeps_th
     # the snap keeps the method's yaws to the nearest hypothesis: within 45° of the unsnapped ones
     off = np.array([p["yaw_deg"] for p in recs["off"]["poses"]])
     assert np.all(np.abs((yaw - off + 180.0) % 360.0 - 180.0) <= 45.0 + 1e-6)
+
+
+def test_the_text_output_names_where_the_metric_scale_came_from():
+    from graph_covis_pyg.predict_cli import _scale_text
+
+    assert _scale_text({"scale_cue": "model"}) == "the model"
+    info = {"scale_cue": "floor", "floor_lengths": [[0, 1]], "line_lengths": [[0, 2], [1, 2]]}
+    assert _scale_text(info) == "the floor (matched floor points on 0-1; floor lines on 0-2, 1-2)"
+    assert _scale_text({"scale_cue": "floor", "floor_lengths": [], "line_lengths": [[1, 3]]}) == "the floor (floor lines on 1-3)"

@@ -30,11 +30,12 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
+from .floor_lines import select_floor_lines
 from .frames import pixels_from_bearings, wrap_angle
 
 __all__ = ["RENDER_PARAMS", "ManhattanParams", "ManhattanYaw", "LineSegments", "line_segments", "manhattan_yaw", "snap_yaws",
@@ -180,6 +181,9 @@ class ManhattanYaw:
         num_segments: horizontal segments used.
         is_manhattan: ``confidence`` and ``support_deg`` pass :class:`ManhattanParams`'
             thresholds.
+        floor_lines: ``[K, 4]`` the segments that can be floor lines along the walls (great-circle
+            normal, angular length; :func:`~graph_covis_pyg.geometry.floor_lines.select_floor_lines`),
+            for baseline lengths (``None`` where not kept).
     """
 
     yaw: float
@@ -189,6 +193,7 @@ class ManhattanYaw:
     support_deg: float
     num_segments: int
     is_manhattan: bool
+    floor_lines: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def hypotheses(self) -> np.ndarray:
         """``[4]`` yaw candidates ``yaw + k pi/2`` (radians, wrapped to ``(-pi, pi]``)."""
@@ -346,8 +351,10 @@ def yaw_from_segments(segments: LineSegments, params: ManhattanParams = Manhatta
             second_ratio, second_yaw = float(smooth[j] / smooth[peak]), _yaw_of_angle4(centres[j])
     is_manhattan = (confidence >= params.min_confidence and second_ratio <= params.max_second_ratio
                     and support >= params.min_support_deg)
-    return ManhattanYaw(_yaw_of_angle4(mean4), confidence, second_ratio, second_yaw, support,
-                        int(keep.sum()), bool(is_manhattan))
+    yaw = _yaw_of_angle4(mean4)
+    floor = select_floor_lines(segments.normal, segments.start, segments.end, segments.length, yaw)
+    return ManhattanYaw(yaw, confidence, second_ratio, second_yaw, support, int(keep.sum()), bool(is_manhattan),
+                        floor)
 
 
 def manhattan_yaw(image: np.ndarray, params: ManhattanParams = ManhattanParams()) -> ManhattanYaw:

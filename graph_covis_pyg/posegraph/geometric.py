@@ -13,8 +13,10 @@ explains the most inliers, with the learned model's relative yaws as a weak prio
 up to :attr:`GeometricParams.exhaustive_max` panoramas with a yaw, local search beyond).
 :func:`geometric_pose_graph` then averages the pair directions under the chosen rotations into
 the group's shape (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions`),
-scales it from matched floor points at the camera height (else the model's lengths), places it
-in metres where pairs have floor-point lengths
+scales it from lengths measured on the floor at the camera height (matched floor points, else
+the two panoramas' floor lines along the pair's direction,
+:func:`~graph_covis_pyg.geometry.floor_lines.length_from_floor_lines`; else the model's lengths),
+places it in metres where pairs have measured lengths
 (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions_and_lengths`) and places
 the panoramas that no direction reaches from the model's relative translations. A panorama with
 no Manhattan yaw takes its yaw from a matched pair's free solution, else from the model.
@@ -34,6 +36,7 @@ from typing import TYPE_CHECKING, Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
+from ..geometry.floor_lines import DEFAULT_FLOOR_LINES, FloorLineParams, length_from_floor_lines, wall_offsets
 from ..geometry.frames import angle_error, direction_to_azimuth, rot2, se2_relative, wrap_angle
 from ..geometry.known_rotation import positions_from_directions, positions_from_directions_and_lengths
 from ..geometry.manhattan import QUARTER
@@ -55,6 +58,8 @@ ROTATION_CUES = ("lines+matches", "lines+model", "matches", "model")
 #: What fixed a panorama's position: ``"matches"`` (a pair direction from matches reaches it) or
 #: ``"model"`` (only the learned model's relative translations do).
 POSITION_CUES = ("matches", "model")
+#: Which pairs take a floor-line length (:attr:`GeometricParams.line_lengths`).
+LINE_LENGTHS = ("fill", "all", "off")
 
 
 @dataclass(frozen=True)
@@ -105,6 +110,11 @@ class GeometricParams:
             chance agrees with one confident pair's hypothesis and direction about once in 24,
             while agreement with the lines alone (modulo 90°) cannot see a wrong 90° choice
             (docs/geometric.md).
+        line_lengths, floor_lines: lengths from the two panoramas' floor lines along the known
+            direction (:func:`~graph_covis_pyg.geometry.floor_lines.length_from_floor_lines`, with
+            the settings ``floor_lines``): ``"fill"`` for the pairs without a floor-point length,
+            ``"all"`` for every pair (in place of its floor-point length), ``"off"`` none. They
+            enter as floor-point lengths do (``length_sigma``).
     """
 
     threshold_deg: float = 1.0
@@ -128,6 +138,12 @@ class GeometricParams:
     trust_min: int = 1
     trust_share: float = 0.7
     trusted_weight: float = 1000.0
+    line_lengths: str = "fill"
+    floor_lines: FloorLineParams = DEFAULT_FLOOR_LINES
+
+    def __post_init__(self) -> None:
+        if self.line_lengths not in LINE_LENGTHS:
+            raise ValueError(f"GeometricParams.line_lengths: expected one of {LINE_LENGTHS}, got {self.line_lengths!r}")
 
     def replace(self, **changes: Any) -> "GeometricParams":
         """A copy with ``changes`` (:func:`dataclasses.replace`)."""
@@ -364,10 +380,12 @@ class GeometricInfo:
         rotation: ``[N]`` :data:`ROTATION_CUES`, what fixed each panorama's yaw.
         position: ``[N]`` :data:`POSITION_CUES`, what fixed each panorama's position.
         directions: the pairs ``(i, j)`` whose match direction entered the pose graph.
-        floor_lengths: those of them whose length came from floor points.
+        floor_lengths: those of them whose length came from matched floor points.
+        line_lengths: those of them whose length came from the two panoramas' floor lines.
         hypotheses: ``[N]`` the chosen hypothesis ``c`` of each panorama.
-        scale: what set the metric scale of the matched panoramas: ``"floor"`` (matched floor
-            points at the camera height) or ``"model"`` (the learned model's lengths).
+        scale: what set the metric scale of the matched panoramas: ``"floor"`` (lengths measured on
+            the floor at the camera height: matched floor points or floor lines) or ``"model"``
+            (the learned model's lengths).
         trusted: ``[N]`` whether the learned model was trusted on the panorama (the matches
             confirmed it and its yaw agreed with the lines, :func:`trusted_panoramas`).
         layout: which answer the layout check kept: ``"geometric"``, ``"model"`` (the learned
@@ -386,6 +404,7 @@ class GeometricInfo:
     trusted: list[bool] = dataclasses.field(default_factory=list)
     layout: str = "none"
     layout_violation: tuple[float, float] = (math.nan, math.nan)
+    line_lengths: list[tuple[int, int]] = dataclasses.field(default_factory=list)
 
     @property
     def contributed(self) -> bool:
@@ -406,9 +425,41 @@ class GeometricInfo:
         """JSON fields of a benchmark record and of ``predict``'s output."""
         return {"rotation_cue": list(self.rotation), "position_cue": list(self.position),
                 "match_directions": [list(p) for p in self.directions],
-                "floor_lengths": [list(p) for p in self.floor_lengths], "scale_cue": self.scale,
+                "floor_lengths": [list(p) for p in self.floor_lengths],
+                "line_lengths": [list(p) for p in self.line_lengths], "scale_cue": self.scale,
                 "model_trusted": [bool(t) for t in self.trusted], "layout": self.layout,
                 "layout_violation": [None if not math.isfinite(v) else float(v) for v in self.layout_violation]}
+
+
+def _line_lengths(directions: Mapping[tuple[int, int], tuple[np.ndarray, float]], lengths: dict[tuple[int, int], float],
+                  yaws: np.ndarray, has: np.ndarray, manhattan: Sequence["ManhattanYaw | None"], heights: np.ndarray,
+                  params: GeometricParams) -> set[tuple[int, int]]:
+    """Floor-line lengths of the pairs with a direction, written into ``lengths`` as
+    ``params.line_lengths`` says; returns the pairs that took one. ``yaws`` and the directions are
+    in the frame along the walls (the panoramas with lines: Manhattan yaw plus chosen quarter)."""
+    if params.line_lengths == "off":
+        return set()
+    offsets: dict[int, Any] = {}
+
+    def of(k: int) -> Any:
+        if k not in offsets:
+            lines = None if manhattan[k] is None else manhattan[k].floor_lines
+            offsets[k] = None if (lines is None or not has[k]) else wall_offsets(lines, yaws[k], heights[k],
+                                                                                params.floor_lines)
+        return offsets[k]
+
+    taken = set()
+    for (i, j), (d, sigma) in sorted(directions.items()):
+        if (i, j) in lengths and params.line_lengths == "fill":
+            continue
+        oi, oj = of(i), of(j)
+        if oi is None or oj is None:
+            continue
+        found = length_from_floor_lines(oi, oj, d, sigma, params.floor_lines)
+        if math.isfinite(found.length):
+            lengths[(i, j)] = found.length
+            taken.add((i, j))
+    return taken
 
 
 def geometric_pose_graph(
@@ -426,8 +477,10 @@ def geometric_pose_graph(
     panorama with one, else the model's; (3) the shape of the panoramas that the chosen
     hypotheses' directions (at least ``params.min_inliers`` inliers) connect to the origin,
     by translation averaging
-    (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions`); (4) its scale:
-    the median over pairs of their floor-point length over the shape's, else the lowest cluster
+    (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions`), with lengths
+    from the two panoramas' floor lines along each direction where no floor point gives one
+    (:attr:`GeometricParams.line_lengths`); (4) its scale:
+    the median over pairs of their measured length over the shape's, else the lowest cluster
     of every pair's possible floor points at once, else the model's lengths; where pairs have a
     floor-point length, the positions again in metres from the directions, those lengths and,
     loosely, the scaled shape's other lengths
@@ -522,6 +575,8 @@ def geometric_pose_graph(
             directions[(edge.i, edge.j)] = (rot2(yaws[edge.i]) @ edge.direction, sig)
             if edge.length is not None:
                 lengths[(edge.i, edge.j)] = float(edge.length)
+    line_pairs = _line_lengths(directions, lengths, yaws, has, manhattan, heights, params)
+    floor_pairs = sorted(p for p in lengths if p not in line_pairs)
     # The shape of the panoramas that directions connect to the origin, then its scale.
     from ..geometry.upright import lowest_cluster
 
@@ -582,8 +637,8 @@ def geometric_pose_graph(
         sol = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0].reshape(-1, 2)
         xy[out_idx] = sol
     info = GeometricInfo(list(rot_cue), ["matches" if r else "model" for r in reached], sorted(directions),
-                         sorted(lengths), [int(v) for v in c], scale_cue if reached.sum() >= 2 else "model",
-                         [bool(t) for t in trusted])
+                         floor_pairs, [int(v) for v in c], scale_cue if reached.sum() >= 2 else "model",
+                         [bool(t) for t in trusted], line_lengths=sorted(line_pairs))
     poses = in_origin_frame(np.concatenate([xy, yaws[:, None]], axis=1), origin)
     if boundary is None or not math.isfinite(params.layout_delta):
         return poses, info
@@ -599,7 +654,7 @@ def geometric_pose_graph(
         info.layout = "model"
         info.rotation = ["lines+model" if s_ else "model" for s_ in snapped]
         info.position = ["model"] * n
-        info.directions, info.floor_lengths, info.scale = [], [], "model"
+        info.directions, info.floor_lengths, info.line_lengths, info.scale = [], [], [], "model"
         return model_snapped, info
     info.layout = "geometric"
     return poses, info

@@ -64,18 +64,30 @@ class SnapParams:
 
 #: Widest image the Manhattan yaw reads (pixels); wider files are downsized to it.
 MANHATTAN_WIDTH = 2048
+#: Version of the cached answers' contents (2: with the floor lines), part of the cache key.
+CACHE_FORMAT = "f2"
 
 
 def _params_key(params: ManhattanParams) -> str:
     import hashlib
     import json
 
-    text = json.dumps(dataclasses.asdict(params), sort_keys=True) + f"w{MANHATTAN_WIDTH}"
+    text = json.dumps(dataclasses.asdict(params), sort_keys=True) + f"w{MANHATTAN_WIDTH}" + CACHE_FORMAT
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def _from_json(d: dict) -> ManhattanYaw:
-    return ManhattanYaw(**{k: (float("nan") if v is None else v) for k, v in d.items()})
+    lines = d.pop("floor_lines", None)
+    return ManhattanYaw(**{k: (float("nan") if v is None else v) for k, v in d.items()},
+                        floor_lines=None if lines is None else np.asarray(lines, dtype=np.float32).reshape(-1, 4))
+
+
+def _to_json(m: ManhattanYaw) -> dict:
+    from ..io import json_safe
+
+    d = dataclasses.asdict(m)
+    d["floor_lines"] = None if m.floor_lines is None else np.round(m.floor_lines.astype(np.float64), 6).tolist()
+    return json_safe(d)
 
 
 def _one_file(args: tuple[str, ManhattanParams]) -> ManhattanYaw:
@@ -103,7 +115,7 @@ def manhattan_of_files(paths: Sequence[str | os.PathLike], memo: MutableMapping[
     """
     import json
 
-    from ..io import atomic_write_json, file_sha256, json_safe
+    from ..io import atomic_write_json, file_sha256
 
     keys = [str(Path(p).resolve()) for p in paths]
     memo = {} if memo is None else memo
@@ -131,7 +143,7 @@ def manhattan_of_files(paths: Sequence[str | os.PathLike], memo: MutableMapping[
                 memo[key] = m
                 if entry is not None:
                     entry.parent.mkdir(parents=True, exist_ok=True)
-                    atomic_write_json(entry, json_safe(dataclasses.asdict(m)))
+                    atomic_write_json(entry, _to_json(m))
 
         if workers > 1 and len(jobs) > 1:
             import multiprocessing as mp

@@ -451,7 +451,9 @@ def test_matching_rows_tabulate_after_the_paper_methods_and_are_counted() -> Non
     # the geometric records: what fixed each pose, counted per size
     geo = [dict(r, rotation_cue=["lines+matches"] * (r["size"] - 1) + ["model"], position_cue=["matches"] * r["size"],
                 scale_cue="floor" if r["group"] == 0 else "model", rre_deg=[0.5, 3.0, 1.0][: r["size"]],
-                model_trusted=[r["size"] == 4] * r["size"], layout="model" if r["size"] == 4 else "geometric")
+                model_trusted=[r["size"] == 4] * r["size"], layout="model" if r["size"] == 4 else "geometric",
+                match_directions=[[0, 1], [0, 2], [1, 2], [0, 3]][: r["size"]], floor_lengths=[[0, 1]],
+                line_lengths=[[0, 2]] if r["size"] == 3 else [])
            for r in recs if r["method"] == "geometric"]
     g = matching_summary(geo)
     assert g["3"]["geometric_rotation"] == {"lines+matches": 2 / 3, "model": 1 / 3}
@@ -462,3 +464,7 @@ def test_matching_rows_tabulate_after_the_paper_methods_and_are_counted() -> Non
     assert g["all"]["geometric_model_trusted"] == 4 / 10       # per panorama: 4 of 3 + 3 + 4
     assert g["3"]["geometric_layout_model"] == 0.0 and g["4"]["geometric_layout_model"] == 1.0
     assert g["all"]["geometric_layout_model"] == 1 / 3         # per group
+    # lengths per pair with a direction: 2 triplets (3 pairs each) and a group of 4 (4 pairs)
+    assert g["3"]["geometric_lengths"] == {"floor points": 2 / 6, "floor lines": 2 / 6}
+    assert g["all"]["geometric_lengths"] == {"floor points": 3 / 10, "floor lines": 2 / 10}
+    assert "33% / 33%" in format_matching_summary(g)

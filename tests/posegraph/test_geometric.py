@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from graph_covis_pyg.geometry.floor_lines import select_floor_lines
 from graph_covis_pyg.geometry.frames import se2_apply, se2_inverse, wrap_angle
 from graph_covis_pyg.geometry.manhattan import ManhattanYaw, wrap_mod90
 from graph_covis_pyg.matching.match import PairMatches
@@ -15,22 +16,27 @@ from graph_covis_pyg.posegraph.geometric import (GeometricParams, PairEvidence, 
                                                  geometric_pose_graph, model_agreement, pair_evidence,
                                                  trusted_panoramas)
 from graph_covis_pyg.posegraph.snap import snap_poses
+from graph_covis_pyg.testing import floor_line_segments
 from posegraph_helpers import in_frame
 
 HEIGHT = 1.5
 # Four panoramas of a 7 m x 6 m room whose walls run along the world axes.
+ROOM = np.array([[-1.5, -1.0], [5.5, -1.0], [5.5, 5.0], [-1.5, 5.0]])
 WORLD = np.array([[0.0, 0.0, 0.3], [2.5, 0.8, -1.2], [1.0, 2.6, 2.4], [3.6, 2.9, 0.9]])
 
 
-def scene_points(rng: np.random.Generator) -> np.ndarray:
-    """Wall points, then floor points (metres, floor at z = 0)."""
+def scene_points(rng: np.random.Generator, floor: bool = True) -> np.ndarray:
+    """Wall points, then floor points (metres, floor at z = 0); without ``floor``, only wall points
+    above the camera (none that could be read as floor points)."""
     wall = rng.integers(0, 4, 600)
     x, y = rng.uniform(-1.5, 5.5, 600), rng.uniform(-1.0, 5.0, 600)
     x = np.where(wall == 2, -1.5, np.where(wall == 3, 5.5, x))
     y = np.where(wall == 0, -1.0, np.where(wall == 1, 5.0, y))
-    walls = np.column_stack([x, y, rng.uniform(0.0, 2.6, 600)])
-    floor = np.column_stack([rng.uniform(-1.5, 5.5, 200), rng.uniform(-1.0, 5.0, 200), np.zeros(200)])
-    return np.concatenate([walls, floor])
+    walls = np.column_stack([x, y, rng.uniform(0.0 if floor else HEIGHT + 0.1, 2.6, 600)])
+    if not floor:
+        return walls
+    floor_pts = np.column_stack([rng.uniform(-1.5, 5.5, 200), rng.uniform(-1.0, 5.0, 200), np.zeros(200)])
+    return np.concatenate([walls, floor_pts])
 
 
 def bearings(pose: np.ndarray, pts: np.ndarray, rng: np.random.Generator, noise_deg: float = 0.1) -> np.ndarray:
@@ -41,9 +47,9 @@ def bearings(pose: np.ndarray, pts: np.ndarray, rng: np.random.Generator, noise_
 
 
 def group_matches(world: np.ndarray, rng: np.random.Generator, outliers: float = 0.3,
-                  pairs: list[tuple[int, int]] | None = None) -> dict[tuple[int, int], PairMatches]:
+                  pairs: list[tuple[int, int]] | None = None, floor: bool = True) -> dict[tuple[int, int], PairMatches]:
     n = len(world)
-    pts = scene_points(rng)
+    pts = scene_points(rng, floor)
     out = {}
     for i, j in pairs or [(i, j) for i in range(n) for j in range(i + 1, n)]:
         f_i, f_j = bearings(world[i], pts, rng), bearings(world[j], pts, rng)
@@ -54,10 +60,14 @@ def group_matches(world: np.ndarray, rng: np.random.Generator, outliers: float =
     return out
 
 
-def manhattan_of(world: np.ndarray, rng: np.random.Generator, noise_deg: float = 0.2) -> list[ManhattanYaw]:
-    """Each panorama's yaw modulo 90°, the walls along the world axes."""
+def manhattan_of(world: np.ndarray, rng: np.random.Generator, noise_deg: float = 0.2,
+                 floor_lines: bool = False) -> list[ManhattanYaw]:
+    """Each panorama's yaw modulo 90°, the walls along the world axes; with ``floor_lines``, the
+    room's floor-wall edges as its floor lines."""
     yaws = wrap_mod90(world[:, 2] + np.radians(rng.normal(0, noise_deg, len(world))))
-    return [ManhattanYaw(float(y), 0.8, 0.1, float("nan"), 300.0, 80, True) for y in yaws]
+    lines = [select_floor_lines(*floor_line_segments(w, ROOM, HEIGHT), float(y)) if floor_lines else None
+             for w, y in zip(world, yaws)]
+    return [ManhattanYaw(float(y), 0.8, 0.1, float("nan"), 300.0, 80, True, fl) for y, fl in zip(yaws, lines)]
 
 
 def model_poses(world: np.ndarray, rng: np.random.Generator, yaw_deg: float, xy_m: float) -> np.ndarray:
@@ -89,6 +99,28 @@ def test_geometric_recovers_the_group_when_the_model_is_far_off() -> None:
     assert len(info.directions) == 6 and len(info.floor_lengths) >= 4
     # And the model's poses alone (same rotations family) are far worse.
     assert np.median(relative_rotation_errors(model, WORLD)) > 5
+
+
+def test_floor_lines_give_the_lengths_where_no_floor_point_is_matched() -> None:
+    rng = np.random.default_rng(11)
+    model = model_poses(WORLD, rng, yaw_deg=35.0, xy_m=1.0) * np.array([0.5, 0.5, 1.0])   # half the true size
+    matches = group_matches(WORLD, rng, floor=False)
+    mh = manhattan_of(WORLD, rng, floor_lines=True)
+    poses, info = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, matches, HEIGHT)
+    assert info.floor_lengths == [] and len(info.line_lengths) >= 4 and info.scale == "floor"
+    ate, _ = pose_errors(poses, WORLD)
+    assert ate.max() < 0.15
+    # Without them the model's lengths set the scale (here half the room's), and in "all" mode the
+    # lines replace floor-point lengths too.
+    off, info_off = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, matches, HEIGHT,
+                                         GeometricParams(line_lengths="off"))
+    assert info_off.line_lengths == [] and info_off.scale == "model"
+    assert pose_errors(off, WORLD)[0].max() > 2 * ate.max()
+    _, info_all = geometric_pose_graph(model, np.full((4, 4), 0.8), 0, mh, group_matches(WORLD, rng), HEIGHT,
+                                       GeometricParams(line_lengths="all"))
+    assert info_all.floor_lengths == [] and len(info_all.line_lengths) >= 4
+    with pytest.raises(ValueError, match="line_lengths"):
+        GeometricParams(line_lengths="sometimes")
 
 
 def test_without_matches_the_model_chooses_the_hypotheses_and_the_positions() -> None:

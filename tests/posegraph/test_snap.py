@@ -119,7 +119,12 @@ def test_manhattan_of_files_caches_on_disk_and_workers_do_not_change_the_answers
     assert one == two and len(list(cache.glob("*.json"))) == 3
     # a second run reads the cache (nothing is detected), a damaged entry is detected again
     monkeypatch.setattr(snap, "_one_file", lambda job: pytest.fail(f"{job[0]} detected again"))
-    assert snap.manhattan_of_files(files, cache_dir=cache) == one
+    cached = snap.manhattan_of_files(files, cache_dir=cache)
+    assert cached == one
+    # the floor lines (not part of the equality) come back from the cache too
+    assert any(len(m.floor_lines) for m in one)
+    for a, b in zip(cached, one):
+        np.testing.assert_allclose(a.floor_lines, b.floor_lines, atol=1e-6)
     (victim,) = [e for e in cache.glob("*.json") if e.name.startswith(file_sha256(files[0])[:32])]
     victim.write_text("{not json")
     monkeypatch.setattr(snap, "_one_file", lambda job: one[[str(f.resolve()) for f in files].index(job[0])])
