@@ -300,9 +300,8 @@ def prediction_to_dict(
             record["matching"]["connected"] = list(info.connected)
         cues = getattr(info, "rotation", None)
         if cues is not None:            # the geometric solver: what fixed each pose
-            record["matching"]["scale_cue"] = info.scale
             fields = info.to_dict()
-            record["matching"].update({k: fields[k] for k in ("floor_lengths", "line_lengths", "layout",
+            record["matching"].update({k: fields[k] for k in ("scale_cue", "floor_lengths", "line_lengths", "layout",
                                                               "layout_violation")})
             answers = pred.manhattan or [None] * len(poses)
             trusted = list(info.trusted) or [False] * len(poses)

@@ -28,7 +28,8 @@ import numpy as np
 
 from .frames import wrap_angle
 
-__all__ = ["FloorLineParams", "FloorLineLength", "select_floor_lines", "wall_offsets", "length_from_floor_lines"]
+__all__ = ["FloorLineParams", "FloorLineLength", "WallProfiles", "select_floor_lines", "wall_offsets", "wall_profiles",
+           "length_from_floor_lines"]
 
 
 @dataclass(frozen=True)
@@ -117,9 +118,9 @@ def wall_offsets(floor_lines: np.ndarray, yaw: float, camera_height: float,
     """Where a panorama's floor lines lie relative to it, in a frame along the walls.
 
     Args:
-        floor_lines: ``[K, 4]`` (:func:`select_floor_lines`).
-        yaw: the panorama's yaw in a frame whose axes run along the walls (radians; its
-            Manhattan yaw plus its chosen multiple of 90°).
+        floor_lines: ``[K, 4]`` (:func:`select_floor_lines`, which kept only lines along the walls).
+        yaw: the panorama's yaw in a frame whose axes run along the walls (radians; the
+            Manhattan yaw the lines were selected with plus its chosen multiple of 90°).
         camera_height: the camera's height above the floor (metres).
 
     Returns:
@@ -132,14 +133,10 @@ def wall_offsets(floor_lines: np.ndarray, yaw: float, camera_height: float,
     ny = s * fl[:, 0] + c * fl[:, 1]
     nz = fl[:, 2]
     along_x = np.abs(nx) < np.abs(ny)                # direction n × z = (ny, -nx): mostly along x
-    tol = math.sin(math.radians(90.0 - params.axis_deg - 1.0))
     out = []
     for mask, nw, sign in ((along_x, ny, 1.0), (~along_x, nx, -1.0)):
         # along x: w = z × x = y, offset along +y; along y: w = z × y = -x, offset along -x
         mask = mask & (np.abs(nw) > 1e-9)
-        if mask.any():
-            dn = np.hypot(nx[mask], ny[mask])
-            mask[mask] &= np.abs(nw[mask]) / np.maximum(dn, 1e-12) > tol
         a = camera_height * nz[mask] / (sign * nw[mask])
         out.append((sign * a, fl[mask, 3]))
     return tuple(out)
@@ -160,6 +157,23 @@ def _profile(a: np.ndarray, w: np.ndarray, params: FloorLineParams) -> np.ndarra
     return out
 
 
+@dataclass(frozen=True)
+class WallProfiles:
+    """A panorama's :func:`wall_offsets` as the two profiles :func:`length_from_floor_lines`
+    correlates (``[2 R / step + 1]`` each, lines along x then along y), built once per panorama
+    (:func:`wall_profiles`) when it takes part in several pairs."""
+
+    along_x: np.ndarray
+    along_y: np.ndarray
+    params: FloorLineParams
+
+
+def wall_profiles(offsets: tuple[tuple[np.ndarray, np.ndarray], ...],
+                  params: FloorLineParams = DEFAULT_FLOOR_LINES) -> WallProfiles:
+    """The :class:`WallProfiles` of a panorama's :func:`wall_offsets` (empty profile: all zeros)."""
+    return WallProfiles(_profile(*offsets[0], params), _profile(*offsets[1], params), params)
+
+
 def _correlation(p_i: np.ndarray, p_j: np.ndarray) -> np.ndarray:
     """``c[m] = sum_x p_i(x) p_j(x - s_m)`` for the shifts ``s_m = (m - (L - 1)) step`` (FFT)."""
     n = len(p_i) + len(p_j) - 1
@@ -168,8 +182,9 @@ def _correlation(p_i: np.ndarray, p_j: np.ndarray) -> np.ndarray:
     return np.concatenate([c[size - (len(p_j) - 1):], c[:len(p_i)]])
 
 
-def length_from_floor_lines(offsets_i: tuple[tuple[np.ndarray, np.ndarray], ...],
-                            offsets_j: tuple[tuple[np.ndarray, np.ndarray], ...], direction: np.ndarray,
+def length_from_floor_lines(offsets_i: "tuple[tuple[np.ndarray, np.ndarray], ...] | WallProfiles",
+                            offsets_j: "tuple[tuple[np.ndarray, np.ndarray], ...] | WallProfiles",
+                            direction: np.ndarray,
                             direction_std: float = 0.0,
                             params: FloorLineParams = DEFAULT_FLOOR_LINES) -> FloorLineLength:
     """The baseline at which two panoramas' floor lines agree best, near a known direction.
@@ -184,7 +199,8 @@ def length_from_floor_lines(offsets_i: tuple[tuple[np.ndarray, np.ndarray], ...]
     off would split the two wall directions' peaks on a long baseline.
 
     Args:
-        offsets_i, offsets_j: :func:`wall_offsets` of the two panoramas, in one frame along the walls.
+        offsets_i, offsets_j: :func:`wall_offsets` of the two panoramas, in one frame along the
+            walls, or their :func:`wall_profiles` (built with the same ``params``).
         direction: ``[2]`` unit direction from ``i`` to ``j`` in that frame (from matches).
         direction_std: its 1-sigma (radians).
 
@@ -197,12 +213,14 @@ def length_from_floor_lines(offsets_i: tuple[tuple[np.ndarray, np.ndarray], ...]
     sig = max(float(direction_std), math.radians(params.min_direction_std_deg))
     thetas = theta0 + np.linspace(-1.0, 1.0, params.direction_steps) * params.direction_window * sig
     grid = np.geomspace(params.min_length, params.max_length, params.steps)
+    pi, pj = (o if isinstance(o, WallProfiles) else wall_profiles(o, params) for o in (offsets_i, offsets_j))
+    if pi.params != params or pj.params != params:
+        raise ValueError("length_from_floor_lines: the profiles were built with other FloorLineParams")
     score = np.zeros((len(thetas), len(grid)))
-    for axis in (0, 1):                                       # x-lines measure y, y-lines measure x
-        (ai, wi), (aj, wj) = offsets_i[axis], offsets_j[axis]
-        if len(ai) == 0 or len(aj) == 0:
+    for axis, (prof_i, prof_j) in enumerate(((pi.along_x, pj.along_x), (pi.along_y, pj.along_y))):
+        if not (prof_i.any() and prof_j.any()):                # x-lines measure y, y-lines measure x
             continue
-        corr = _correlation(_profile(ai, wi, params), _profile(aj, wj, params))
+        corr = _correlation(prof_i, prof_j)
         shifts = (np.arange(len(corr)) - (len(corr) - 1) / 2) * params.profile_step
         comp = np.sin(thetas) if axis == 0 else np.cos(thetas)   # [A] the baseline's component
         score += np.interp(grid[None, :] * comp[:, None], shifts, corr)

@@ -19,7 +19,9 @@ The epipolar constraint of a match ``(f_i, f_j)`` is ``e = f_i · (t × Rz(yaw) 
 degrees of freedom, two matches per minimal sample (:func:`solve_upright_minimal`).
 :func:`solve_upright_pose` runs LO-RANSAC (:func:`~.robust.ransac`) over that solver, then
 least squares on the inliers with a covariance; :func:`upright_scale_from_floor` gives the
-metric length of ``t`` from floor points and the camera height.
+metric length of ``t`` from floor points and the camera height (:func:`floor_scale_candidates`,
+:func:`lowest_cluster`). With the yaw known (a Manhattan hypothesis), one match fixes the
+direction: :func:`solve_direction_known_yaw` is the 1-DOF version of the same solver.
 
 The model has no vertical translation: cameras at different heights (a few centimetres between
 tripod set-ups) bend the epipolar geometry slightly, by about the height difference over the

@@ -36,7 +36,8 @@ from typing import TYPE_CHECKING, Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from ..geometry.floor_lines import DEFAULT_FLOOR_LINES, FloorLineParams, length_from_floor_lines, wall_offsets
+from ..geometry.floor_lines import (DEFAULT_FLOOR_LINES, FloorLineParams, length_from_floor_lines, wall_offsets,
+                                    wall_profiles)
 from ..geometry.frames import angle_error, direction_to_azimuth, rot2, se2_relative, wrap_angle
 from ..geometry.known_rotation import positions_from_directions, positions_from_directions_and_lengths
 from ..geometry.manhattan import QUARTER
@@ -439,14 +440,14 @@ def _line_lengths(directions: Mapping[tuple[int, int], tuple[np.ndarray, float]]
     in the frame along the walls (the panoramas with lines: Manhattan yaw plus chosen quarter)."""
     if params.line_lengths == "off":
         return set()
-    offsets: dict[int, Any] = {}
+    profiles: dict[int, Any] = {}
 
     def of(k: int) -> Any:
-        if k not in offsets:
+        if k not in profiles:
             lines = None if manhattan[k] is None else manhattan[k].floor_lines
-            offsets[k] = None if (lines is None or not has[k]) else wall_offsets(lines, yaws[k], heights[k],
-                                                                                params.floor_lines)
-        return offsets[k]
+            profiles[k] = None if (lines is None or not has[k]) else wall_profiles(
+                wall_offsets(lines, yaws[k], heights[k], params.floor_lines), params.floor_lines)
+        return profiles[k]
 
     taken = set()
     for (i, j), (d, sigma) in sorted(directions.items()):
@@ -482,7 +483,7 @@ def geometric_pose_graph(
     (:attr:`GeometricParams.line_lengths`); (4) its scale:
     the median over pairs of their measured length over the shape's, else the lowest cluster
     of every pair's possible floor points at once, else the model's lengths; where pairs have a
-    floor-point length, the positions again in metres from the directions, those lengths and,
+    measured length, the positions again in metres from the directions, those lengths and,
     loosely, the scaled shape's other lengths
     (:func:`~graph_covis_pyg.geometry.known_rotation.positions_from_directions_and_lengths`), so
     that each length fixes the part of the shape it measures; (5) the panoramas no

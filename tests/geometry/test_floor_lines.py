@@ -81,3 +81,14 @@ def test_no_shared_lines_no_length() -> None:
     empty = (np.zeros(0), np.zeros(0))
     found = length_from_floor_lines((empty, empty), offsets_of(np.array([1.0, 0.5, 0.7])), np.array([1.0, 0.0]))
     assert math.isnan(found.length) and found.score == 0.0
+
+
+def test_profiles_built_once_give_the_same_length() -> None:
+    from graph_covis_pyg.geometry.floor_lines import wall_profiles
+
+    i_pose, j_pose = np.array([1.0, 0.5, 0.7]), np.array([3.5, 3.0, -2.0])
+    oi, oj = offsets_of(i_pose), offsets_of(j_pose)
+    b = (j_pose[:2] - i_pose[:2]) / np.linalg.norm(j_pose[:2] - i_pose[:2])
+    assert length_from_floor_lines(wall_profiles(oi), wall_profiles(oj), b) == length_from_floor_lines(oi, oj, b)
+    with pytest.raises(ValueError, match="FloorLineParams"):
+        length_from_floor_lines(wall_profiles(oi, FloorLineParams(sigma_m=0.1)), wall_profiles(oj), b)
