@@ -88,11 +88,12 @@ def unique_pair_evidence(records: Sequence[dict]) -> np.ndarray:
 
 
 def plot_pair_evidence(records: Sequence[dict], path: Path) -> Path | None:
-    """What the matches said about every matched pair of panoramas (each pair once): the inliers
-    of its best Manhattan hypothesis against the pair's true baseline, right hypotheses (within
-    2° of the true relative yaw) and wrong ones apart, hollow where the margin over the runner-up
-    is below the geometric solver's, grey below its fewest inliers for a direction (the dashed
-    line). ``None`` (nothing written) without geometric records that carry ``pair_evidence``."""
+    """What the matches said about every matched pair of panoramas (each pair once): the votes
+    of its best Manhattan hypothesis (its inliers near the horizon,
+    :attr:`~graph_covis_pyg.posegraph.geometric.PairEvidence.votes`) against the pair's true
+    baseline, right hypotheses (within 2° of the true relative yaw) and wrong ones apart, hollow
+    where the margin over the runner-up is below the geometric solver's, grey below its fewest
+    inliers (the dashed line). ``None`` (nothing written) without geometric records that carry ``pair_evidence``."""
     from matplotlib.figure import Figure
 
     from graph_covis_pyg.plotting import save_figure
@@ -114,11 +115,12 @@ def plot_pair_evidence(records: Sequence[dict], path: Path) -> Path | None:
                        linewidths=1.2, label=f"{name}, margin {'≥' if conf else '<'} {p.min_margin} ({int(sel.sum())})")
     weak = ~strong
     ax.scatter(v[weak, 3], np.maximum(v[weak, 0], 0.5), s=22, color="0.6",
-               label=f"fewer than {p.min_inliers} inliers: no direction ({int(weak.sum())})")
+               label=f"fewer than {p.min_inliers} votes ({int(weak.sum())})")
     ax.axhline(p.min_inliers, color="0.4", linestyle="--", linewidth=0.8)
     ax.set_yscale("log")
     ax.set_xlabel("true baseline (m)")
-    ax.set_ylabel("inliers of the best hypothesis (0 shown at 0.5)")
+    ax.set_ylabel(f"votes of the best hypothesis: inliers within {p.vote_max_elevation_deg:g}° "
+                  "of the horizon (0 at 0.5)", fontsize="small")
     ax.set_title(f"What the matches said about {len(v)} pairs")
     ax.grid(True, linewidth=0.3, alpha=0.5)
     ax.legend(fontsize="small")

@@ -108,7 +108,7 @@ def make_record(
 
 def pair_evidence_rows(evidence: Sequence[Any], truth: "np.ndarray", tolerance_deg: float = 2.0) -> list[list[float]]:
     """What each matched pair's matches said, for a record: ``[i, j, inliers, margin, right,
-    baseline_m]`` per :class:`~graph_covis_pyg.posegraph.geometric.PairEvidence`: the inliers of
+    baseline_m]`` per :class:`~graph_covis_pyg.posegraph.geometric.PairEvidence`: the votes of
     its best hypothesis and their margin over the runner-up, whether that hypothesis lies within
     ``tolerance_deg`` of the true relative yaw (1 or 0) and the true baseline (metres).
 
@@ -123,10 +123,10 @@ def pair_evidence_rows(evidence: Sequence[Any], truth: "np.ndarray", tolerance_d
 
     rows = []
     for e in evidence:
-        k = int(np.argmax(e.inliers))
+        k = e.best
         rel = se2_relative(truth[e.i], truth[e.j])
         right = float(angle_error(rel[2], e.yaw(k))) <= np.radians(tolerance_deg)
-        rows.append([int(e.i), int(e.j), int(e.inliers[k]), int(e.margin(k)), int(right),
+        rows.append([int(e.i), int(e.j), int(e.votes[k]), int(e.margin(k)), int(right),
                      float(np.hypot(rel[0], rel[1]))])
     return rows
 

@@ -71,9 +71,16 @@ class GeometricParams:
         threshold_deg: inlier threshold of a direction under a known yaw (angular epipolar
             error, degrees).
         min_inliers: fewest inliers for a pair's direction to enter the pose graph.
-        min_margin: a pair's inliers decide its hypothesis when the chosen one beats the
+        vote_max_elevation_deg: only the inliers seen within this angle of the horizon in both
+            panoramas vote for a hypothesis (:attr:`PairEvidence.votes`); floor and ceiling
+            matches near the cameras still fit the direction and give lengths. On photo-like
+            synthetic homes two matches in three near the floor and ceiling are false (repeated
+            planks, tiles and plain ceilings), and a wrong quarter turn explains them: counting
+            only the band below 40° cut the pairs with a confident wrong hypothesis from 22% to
+            15% of 261 (docs/geometric.md). ``90`` counts every inlier.
+        min_margin: a pair's votes decide its hypothesis when the chosen one beats the
             runner-up by at least this many.
-        prior_weight: inliers' worth of the learned model's relative yaw: a hypothesis of pair
+        prior_weight: votes' worth of the learned model's relative yaw: a hypothesis of pair
             ``(i, j)`` gains ``prior_weight * covis_ij * cos(hypothesis - model)``.
         exhaustive_max: groups of up to this many panoramas with a yaw are searched
             exhaustively (``4 ** (n - 1)`` combinations); larger ones by local search.
@@ -97,7 +104,7 @@ class GeometricParams:
             ``layout_margin_rel`` of its range; ``layout_delta=inf`` turns the check off.
         trust_deg, trust_dir_deg, trust_margin, trust_min, trust_share, trusted_weight: trust in
             the learned model where the matches confirm it (:func:`trusted_panoramas`). A pair's
-            matches are confident when their best hypothesis has at least ``min_inliers`` inliers
+            matches are confident when their best hypothesis has at least ``min_inliers`` votes
             and beats the runner-up by ``trust_margin``; the model agrees with them when its
             relative yaw lies within ``trust_deg`` of that hypothesis and its baseline direction
             within ``trust_dir_deg`` of the matches' one. With at least ``trust_min`` agreeing
@@ -120,6 +127,7 @@ class GeometricParams:
 
     threshold_deg: float = 1.0
     min_inliers: int = 10
+    vote_max_elevation_deg: float = 40.0
     min_margin: int = 3
     prior_weight: float = 3.0
     exhaustive_max: int = 6
@@ -170,6 +178,10 @@ class PairEvidence:
         floor: per hypothesis, the log baseline lengths ``[K]`` its possible floor points imply
             (:func:`~graph_covis_pyg.geometry.upright.floor_scale_candidates`), for a scale
             pooled over the group.
+        votes: ``[4]`` the inliers of each hypothesis that choose it: those seen within
+            :attr:`GeometricParams.vote_max_elevation_deg` of the horizon in both panoramas
+            (default: ``inliers``). :meth:`margin`, the rotation choice and the trust test count
+            these.
     """
 
     i: int
@@ -180,15 +192,25 @@ class PairEvidence:
     direction_std: np.ndarray
     lengths: np.ndarray
     floor: list[np.ndarray] = dataclasses.field(default_factory=lambda: [np.zeros(0)] * 4)
+    votes: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.votes is None:
+            self.votes = np.asarray(self.inliers).copy()
 
     def yaw(self, k: int) -> float:
         """The yaw of ``i_T_j`` under hypothesis ``k`` (radians)."""
         return float(wrap_angle(self.base_yaw + (k % 4) * QUARTER))
 
     def margin(self, k: int) -> int:
-        """Inliers of hypothesis ``k`` minus the best of the other three."""
-        others = np.delete(self.inliers, k % 4)
-        return int(self.inliers[k % 4] - others.max())
+        """Votes of hypothesis ``k`` minus the best of the other three."""
+        others = np.delete(self.votes, k % 4)
+        return int(self.votes[k % 4] - others.max())
+
+    @property
+    def best(self) -> int:
+        """The hypothesis with the most votes (the first of a tie)."""
+        return int(np.argmax(self.votes))
 
 
 def pair_evidence(m: "PairMatches", yaw_i: float, yaw_j: float, camera_height_i: float, camera_height_j: float,
@@ -199,23 +221,28 @@ def pair_evidence(m: "PairMatches", yaw_i: float, yaw_j: float, camera_height_i:
 
     base = float(wrap_angle(yaw_j - yaw_i))
     inl = np.zeros(4, dtype=int)
+    votes = np.zeros(4, dtype=int)
     dirs = np.full((4, 2), np.nan)
     std = np.full(4, np.nan)
     lengths = np.full(4, np.nan)
     floor = [np.zeros(0)] * 4
     if len(m) >= params.min_inliers:
+        low = np.sin(math.radians(params.vote_max_elevation_deg))
+        in_band = (np.abs(m.bearings_i[:, 2]) < low * np.linalg.norm(m.bearings_i, axis=1)) & \
+                  (np.abs(m.bearings_j[:, 2]) < low * np.linalg.norm(m.bearings_j, axis=1))
         for k in range(4):
             pose = solve_direction_known_yaw(m.bearings_i, m.bearings_j, base + k * QUARTER,
                                              threshold_deg=params.threshold_deg, min_inliers=params.min_inliers)
             if pose is None:
                 continue
             inl[k], dirs[k], std[k] = pose.num_inliers, pose.direction, pose.direction_std
+            votes[k] = int(np.count_nonzero(pose.inliers & in_band))
             floor[k] = floor_scale_candidates(m.bearings_i, m.bearings_j, pose, camera_height_i, camera_height_j,
                                               tolerance=params.floor_tolerance)
             centre = lowest_cluster(floor[k], params.floor_tolerance, params.floor_min_points)
             if centre is not None:
                 lengths[k] = math.exp(centre)
-    return PairEvidence(m.i, m.j, base, inl, dirs, std, lengths, floor)
+    return PairEvidence(m.i, m.j, base, inl, dirs, std, lengths, floor, votes)
 
 
 def _pair_scores(n: int, evidence: Sequence[PairEvidence], prior_yaw: np.ndarray | None, covis: np.ndarray | None,
@@ -225,7 +252,7 @@ def _pair_scores(n: int, evidence: Sequence[PairEvidence], prior_yaw: np.ndarray
     ``trusted`` panoramas weighs ``params.trusted_weight``."""
     scores: dict[tuple[int, int], np.ndarray] = {}
     for e in evidence:
-        s = e.inliers.astype(np.float64)
+        s = e.votes.astype(np.float64)
         scores[(e.i, e.j)] = s if e.i < e.j else s[(-np.arange(4)) % 4]
     if prior_yaw is not None:
         for i in range(n):
@@ -247,7 +274,7 @@ def choose_rotations(n: int, manhattan_yaws: np.ndarray, evidence: Sequence[Pair
     """The hypothesis ``c [N]`` (0..3) of every panorama: yaw ``manhattan_yaws + c pi/2``.
 
     Maximises the summed score of every pair ``(i, j)`` under its hypothesis ``c_j - c_i``: the
-    inliers of its matches (:class:`PairEvidence`) plus ``params.prior_weight * covis_ij *
+    votes of its matches (:attr:`PairEvidence.votes`) plus ``params.prior_weight * covis_ij *
     cos(hypothesis - prior_yaw[i, j])``. The first panorama with a yaw keeps ``c = 0`` (the
     frame's choice); panoramas without one (NaN yaw) get 0 and take no part.
 
@@ -296,7 +323,7 @@ def choose_rotations(n: int, manhattan_yaws: np.ndarray, evidence: Sequence[Pair
 class ModelAgreement(NamedTuple):
     """How the learned model's relative poses agree with the confident matched pairs
     (:func:`model_agreement`): ``pairs`` of the ``confident`` ones agree, and their ``inliers``
-    of the confident pairs' ``confident_inliers`` (each pair counts the inliers of its best
+    of the confident pairs' ``confident_inliers`` (each pair counts the votes of its best
     hypothesis)."""
 
     pairs: int
@@ -320,18 +347,18 @@ def model_agreement(model_poses: np.ndarray, evidence: Sequence[PairEvidence],
     pairs = confident = inliers = confident_inliers = 0
     max_yaw, max_dir = math.radians(params.trust_deg), math.radians(params.trust_dir_deg)
     for e in evidence:
-        k = int(np.argmax(e.inliers))
-        if e.inliers[k] < params.min_inliers or e.margin(k) < params.trust_margin:
+        k = e.best
+        if e.votes[k] < params.min_inliers or e.margin(k) < params.trust_margin:
             continue
         confident += 1
-        confident_inliers += int(e.inliers[k])
+        confident_inliers += int(e.votes[k])
         rel = se2_relative(model_poses[e.i], model_poses[e.j])
         norm = float(np.hypot(rel[0], rel[1]))
         if norm < 1e-9 or float(angle_error(rel[2], e.yaw(k))) > max_yaw:
             continue
         if float(angle_error(direction_to_azimuth(rel[:2]), direction_to_azimuth(e.directions[k]))) <= max_dir:
             pairs += 1
-            inliers += int(e.inliers[k])
+            inliers += int(e.votes[k])
     return ModelAgreement(pairs, confident, inliers, confident_inliers)
 
 

@@ -87,6 +87,30 @@ def test_pair_evidence_prefers_the_true_hypothesis() -> None:
     assert abs(ev.lengths[k] / np.linalg.norm(WORLD[1, :2] - WORLD[0, :2]) - 1) < 0.05
 
 
+def test_floor_matches_near_the_cameras_fit_the_direction_but_do_not_vote() -> None:
+    """Repeated floor texture near both cameras matched as if panorama 1 were turned by 90°: those
+    inliers outnumber the true wall matches, but only matches near the horizon vote."""
+    rng = np.random.default_rng(3)
+    mh = manhattan_of(WORLD, rng)
+    walls = scene_points(rng, floor=False)[:15]                      # above the cameras, |el| < 40°
+    mid = 0.5 * (WORLD[0, :2] + WORLD[1, :2])
+    floor = np.column_stack([mid + rng.uniform(-0.3, 0.3, (40, 2)), np.zeros(40)])   # |el| > 40° in both
+    ghost = WORLD[1] + np.array([0.0, 0.0, math.pi / 2])
+    f_i = np.concatenate([bearings(WORLD[0], walls, rng), bearings(WORLD[0], floor, rng)])
+    f_j = np.concatenate([bearings(WORLD[1], walls, rng), bearings(ghost, floor, rng)])
+    elevation = np.degrees(np.arcsin(np.abs(np.concatenate([f_i[:, 2], f_j[:, 2]]))))
+    assert elevation.reshape(2, -1)[:, :15].max() < 40 < elevation.reshape(2, -1)[:, 15:].min()
+    m = PairMatches(0, 1, f_i, f_j, np.ones(55), np.zeros((55, 2)), np.zeros((55, 2)))
+    true_rel = wrap_angle(WORLD[1, 2] - WORLD[0, 2])
+    ev = pair_evidence(m, mh[0].yaw, mh[1].yaw, HEIGHT, HEIGHT)
+    wrong = int(np.argmax(ev.inliers))
+    assert abs(wrap_angle(ev.yaw(wrong) - true_rel - math.pi / 2)) < math.radians(1.0) and ev.inliers[wrong] >= 38
+    assert abs(wrap_angle(ev.yaw(ev.best) - true_rel)) < math.radians(1.0)
+    assert ev.votes[ev.best] >= 14 and ev.votes[wrong] <= 3 and ev.margin(ev.best) >= 10
+    every = pair_evidence(m, mh[0].yaw, mh[1].yaw, HEIGHT, HEIGHT, GeometricParams(vote_max_elevation_deg=90.0))
+    assert every.best == wrong and np.array_equal(every.votes, every.inliers)
+
+
 def test_geometric_recovers_the_group_when_the_model_is_far_off() -> None:
     rng = np.random.default_rng(1)
     model = model_poses(WORLD, rng, yaw_deg=35.0, xy_m=1.0)
