@@ -38,7 +38,7 @@ import numpy as np
 
 from ..geometry.floor_lines import (DEFAULT_FLOOR_LINES, FloorLineParams, length_from_floor_lines, wall_offsets,
                                     wall_profiles)
-from ..geometry.frames import angle_error, direction_to_azimuth, rot2, se2_relative, wrap_angle
+from ..geometry.frames import angle_error, bearing_angles, direction_to_azimuth, rot2, se2_relative, wrap_angle
 from ..geometry.known_rotation import positions_from_directions, positions_from_directions_and_lengths
 from ..geometry.manhattan import QUARTER
 from .origin import check_origin, in_origin_frame
@@ -227,9 +227,8 @@ def pair_evidence(m: "PairMatches", yaw_i: float, yaw_j: float, camera_height_i:
     lengths = np.full(4, np.nan)
     floor = [np.zeros(0)] * 4
     if len(m) >= params.min_inliers:
-        low = np.sin(math.radians(params.vote_max_elevation_deg))
-        in_band = (np.abs(m.bearings_i[:, 2]) < low * np.linalg.norm(m.bearings_i, axis=1)) & \
-                  (np.abs(m.bearings_j[:, 2]) < low * np.linalg.norm(m.bearings_j, axis=1))
+        band = math.radians(params.vote_max_elevation_deg)
+        in_band = (np.abs(bearing_angles(m.bearings_i)[1]) < band) & (np.abs(bearing_angles(m.bearings_j)[1]) < band)
         for k in range(4):
             pose = solve_direction_known_yaw(m.bearings_i, m.bearings_j, base + k * QUARTER,
                                              threshold_deg=params.threshold_deg, min_inliers=params.min_inliers)
