@@ -33,10 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from ..geometry.frames import bearings_from_angles, bearings_from_pixels, pixels_from_bearings
+from ..geometry.frames import bearing_angles, bearings_from_angles, bearings_from_pixels, pixels_from_bearings
 from ..io import atomic_write_bytes, file_sha256, user_cache_dir
 
-__all__ = ["EXTRA_HINT", "EXTRACTORS", "PROJECTIONS", "FeatureSettings", "PanoFeatures", "FeatureCache",
+__all__ = ["EXTRA_HINT", "EXTRACTORS", "PROJECTIONS", "BAND_CONTEXT_DEG", "FeatureSettings", "PanoFeatures", "FeatureCache",
            "KeypointExtractor", "require_lightglue", "default_cache_dir", "CACHE_DIR_ENV"]
 
 #: How to install the optional dependency.
@@ -49,6 +49,11 @@ PROJECTIONS = ("equirect", "cube")
 CACHE_DIR_ENV = "GRAPH_COVIS_MATCH_CACHE"
 #: Bumped whenever extraction changes what it stores, so that old cache entries are not read.
 CACHE_FORMAT = 1
+#: How far beyond :attr:`FeatureSettings.max_elevation_deg` the extractor still sees the image
+#: (degrees), so that keypoints near the band's edge keep their context: with 5° (the band's
+#: keypoints detected on a tight crop) the photo-like synthetic val pairs chose their quarter turn
+#: right less often (31.7% against 34.1% with 20°, docs/experiments.md).
+BAND_CONTEXT_DEG = 20.0
 
 
 def require_lightglue() -> Any:
@@ -86,21 +91,33 @@ class FeatureSettings:
         width: the panorama is resized to ``width x width/2`` before extraction (pixels; the
             cube faces are ``width / 4`` pixels per 90°, the same angular resolution)
             (default: 1024).
-        max_keypoints: at most this many keypoints per panorama (default: 2048).
+        max_keypoints: at most this many keypoints per panorama, the best-scoring ones
+            (default: 1024; within the default band 2048 found no more right hypotheses,
+            docs/experiments.md, and doubled LightGlue's time).
         cube_fov_deg: field of view of a rendered cube face (degrees, > 90: the margin beyond
             the face's own 90° gives border features their context) (default: 100).
         detection_threshold: ALIKED only: keypoints need at least this detection score; 0 keeps
             the ``max_keypoints`` best-scoring ones (default: 0, set on synthetic homes, whose
             plain walls leave few keypoints above ALIKED's own 0.2). DISK always keeps the
             ``max_keypoints`` best.
+        max_elevation_deg: keypoints are detected only within this angle of the horizon
+            (degrees; 90: the whole panorama): the ``max_keypoints`` best there. On the
+            equirectangular image the extractor sees only the rows within
+            ``max_elevation_deg + BAND_CONTEXT_DEG`` of the horizon, so a narrower band also
+            costs less. Default 40: near the floor and the ceiling two matches in three are false
+            on photo-like synthetic homes (repeated planks, tiles, plain ceilings); dropping them
+            there (with 1024 keypoints) left fewer pairs with a confidently wrong quarter turn and
+            took a third off the extraction and two thirds off LightGlue's time, at the cost of
+            some right pairs and a third of the floor-point lengths (docs/experiments.md).
     """
 
     extractor: str = "aliked"
     projection: str = "equirect"
     width: int = 1024
-    max_keypoints: int = 2048
+    max_keypoints: int = 1024
     cube_fov_deg: float = 100.0
     detection_threshold: float = 0.0
+    max_elevation_deg: float = 40.0
 
     def __post_init__(self) -> None:
         if self.extractor not in EXTRACTORS:
@@ -113,6 +130,8 @@ class FeatureSettings:
             raise ValueError(f"max_keypoints: expected a positive number, got {self.max_keypoints}")
         if not 0.0 <= self.detection_threshold < 1.0:
             raise ValueError(f"detection_threshold: expected a value in [0, 1), got {self.detection_threshold}")
+        if not 0.0 < self.max_elevation_deg <= 90.0:
+            raise ValueError(f"max_elevation_deg: expected a value in (0, 90], got {self.max_elevation_deg}")
         if not 90.0 <= self.cube_fov_deg < 150.0:
             raise ValueError(f"cube_fov_deg: expected a value in [90, 150), got {self.cube_fov_deg}")
 
@@ -194,6 +213,18 @@ class KeypointExtractor:
         self.cache = cache
         self.device = device
         self._model = None
+        self._score_rows: tuple[int, int] | None = None
+
+    def _scores_in_rows(self, module: Any, args: tuple) -> tuple | None:
+        """Pre-hook of ALIKED's keypoint detector: zero its ``[B, 1, H, W]`` score map outside
+        the rows being extracted (:meth:`_detect`), so that its best keypoints are the band's."""
+        if self._score_rows is None:
+            return None
+        first, last = self._score_rows
+        scores = args[0].clone()
+        scores[..., :first, :] = 0.0
+        scores[..., last:, :] = 0.0
+        return (scores, *args[1:])
 
     @property
     def model(self) -> Any:
@@ -205,6 +236,7 @@ class KeypointExtractor:
             s = self.settings
             if s.extractor == "aliked":
                 model = lg.ALIKED(max_num_keypoints=s.max_keypoints, detection_threshold=s.detection_threshold)
+                model.dkd.register_forward_pre_hook(self._scores_in_rows)
             else:
                 model = lg.DISK(max_num_keypoints=s.max_keypoints)
             # channels-last convolutions: the same keypoints and descriptors (to float32 rounding),
@@ -241,24 +273,37 @@ class KeypointExtractor:
         h = w // 2
         if img.shape[:2] != (h, w):
             img = cv2.resize(np.ascontiguousarray(img), (w, h), interpolation=cv2.INTER_AREA)
+        band = self.settings.max_elevation_deg
         if self.settings.projection == "equirect":
-            kp, sc, desc = self._detect(img)
+            top, bottom = _band_rows(h, band + BAND_CONTEXT_DEG, 32)  # 32: the extractor's coarsest stride
+            first, last = _band_rows(h, band, 1)
+            kp, sc, desc = self._detect(img[top:bottom], (first - top, last - top))
             uv = kp + 0.5  # the extractor's pixel centres are integers; frames' are k + 0.5
             uv[:, 0] = np.mod(uv[:, 0], w)
+            uv[:, 1] += top
             bearings = bearings_from_pixels(uv, w, h)
         else:
             uv, bearings, sc, desc = self._detect_cube(img)
+        if band < 90.0:
+            sc = np.where(np.abs(bearing_angles(bearings)[1]) <= np.radians(band), sc, -np.inf)
         order = np.argsort(-sc, kind="stable")[: self.settings.max_keypoints]
+        order = order[np.isfinite(sc[order])]
         return PanoFeatures(uv[order].astype(np.float32), bearings[order].astype(np.float32),
                             sc[order].astype(np.float32), desc[order].astype(np.float32), w, h)
 
-    def _detect(self, img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Keypoints ``[K, 2]`` (pixel centres at integers), scores ``[K]``, descriptors ``[K, D]``."""
+    def _detect(self, img: np.ndarray, rows: tuple[int, int] | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Keypoints ``[K, 2]`` (pixel centres at integers), scores ``[K]``, descriptors ``[K, D]``;
+        ALIKED only within the image rows ``[rows[0], rows[1])`` when given."""
         import torch
 
         t = torch.from_numpy(np.array(img, copy=True)).permute(2, 0, 1).float().div(255.0)
-        with torch.inference_mode():
-            out = self.model.extract(t.to(self.device), resize=None)
+        self._score_rows = rows if self.settings.extractor == "aliked" else None
+        try:
+            with torch.inference_mode():
+                out = self.model.extract(t.to(self.device), resize=None)
+        finally:
+            self._score_rows = None
         kp = out["keypoints"][0].double().cpu().numpy()
         sc = out["keypoint_scores"][0].double().cpu().numpy()
         desc = out["descriptors"][0].float().cpu().numpy()
@@ -298,6 +343,15 @@ class KeypointExtractor:
         if not uvs:
             return np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 128), np.float32)
         return np.concatenate(uvs), np.concatenate(bears), np.concatenate(scores), np.concatenate(descs)
+
+
+def _band_rows(height: int, max_elevation_deg: float, multiple: int) -> tuple[int, int]:
+    """First and past-the-last image rows, symmetric about the horizon, that hold every
+    elevation within ``max_elevation_deg`` of the horizon; the first a multiple of ``multiple``."""
+    if max_elevation_deg >= 90.0:
+        return 0, height
+    top = int(np.floor((90.0 - max_elevation_deg) / 180.0 * height / multiple)) * multiple
+    return top, height - top
 
 
 def _read_rgb(path: Path) -> np.ndarray:

@@ -37,6 +37,14 @@ def home(tmp_path_factory: pytest.TempPathFactory):
     return max(tour.spaces, key=lambda s: len(s.panos))
 
 
+def _closest_pair(home) -> tuple[int, int]:
+    """Indices of the space's two closest panoramas (they share the most)."""
+    poses = np.array([p.pose for p in home.panos])
+    dist = np.linalg.norm(poses[:, None, :2] - poses[None, :, :2], axis=-1) + 1e9 * np.eye(len(poses))
+    i, j = np.unravel_index(np.argmin(dist), dist.shape)
+    return int(i), int(j)
+
+
 def _read(path: Path) -> np.ndarray:
     from PIL import Image
 
@@ -83,8 +91,7 @@ def test_relative_pose_of_a_close_pair_is_right(home) -> None:
     """The solved yaw and baseline direction of the space's closest pair agree with the truth
     (default settings: 1024 px)."""
     poses = np.array([p.pose for p in home.panos])
-    dist = np.linalg.norm(poses[:, None, :2] - poses[None, :, :2], axis=-1) + 1e9 * np.eye(len(poses))
-    i, j = np.unravel_index(np.argmin(dist), dist.shape)
+    i, j = _closest_pair(home)
     panos = [home.panos[i], home.panos[j]]
     matches = Matcher(cache=None).match_group([p.image_path for p in panos])
     assert set(matches) == {(0, 1)}
@@ -149,7 +156,8 @@ def test_extraction_and_matching_download_nothing(home, extractor: str, tmp_path
     torch.hub.set_dir(str(tmp_path / "torch-home" / "hub"))
     try:
         m = Matcher(FeatureSettings(extractor=extractor, width=WIDTH, max_keypoints=512), cache=None)
-        pm = m.match_group([home.panos[0].image_path, home.panos[1].image_path])[(0, 1)]
+        i, j = _closest_pair(home)
+        pm = m.match_group([home.panos[i].image_path, home.panos[j].image_path])[(0, 1)]
     finally:
         torch.hub.set_dir(previous_hub)
     assert len(pm) > 0
@@ -189,8 +197,9 @@ def test_channels_last_extraction_finds_the_same_features(home) -> None:
     from graph_covis_pyg.matching.features import KeypointExtractor
 
     img = _read(home.panos[0].image_path)[::2, ::2]
-    fast = KeypointExtractor(FeatureSettings(width=WIDTH))
-    plain = KeypointExtractor(FeatureSettings(width=WIDTH))
+    whole = FeatureSettings(width=WIDTH, max_elevation_deg=90.0)  # the plain model below has no band
+    fast = KeypointExtractor(whole)
+    plain = KeypointExtractor(whole)
     s = fast.settings
     plain._model = type(fast.model)(max_num_keypoints=s.max_keypoints,
                                     detection_threshold=s.detection_threshold).eval()  # default layout
@@ -203,3 +212,33 @@ def test_channels_last_extraction_finds_the_same_features(home) -> None:
     assert dist.max() < 0.01  # every keypoint found by both, in whatever order
     np.testing.assert_allclose(a.scores, b.scores[idx], atol=1e-4)
     np.testing.assert_allclose(a.descriptors, b.descriptors[idx], atol=1e-4)
+
+
+def test_keypoints_lie_in_the_elevation_band_where_the_whole_image_finds_them(home) -> None:
+    """``max_elevation_deg`` crops the image to the rows near the horizon before extraction:
+    every keypoint must lie in the band, and away from the crop's edge the keypoints must be
+    where the whole image puts them (rows offset back: a row off by 8 pixels moves them 7 px),
+    with nearly the same descriptors (the network's reach beyond the crop differs)."""
+    from scipy.spatial import cKDTree
+
+    from graph_covis_pyg.geometry.frames import bearing_angles
+    from graph_covis_pyg.matching.features import KeypointExtractor
+
+    img = _read(home.panos[0].image_path)[::2, ::2]
+    every = dict(width=WIDTH, max_keypoints=20_000, detection_threshold=0.01)  # a threshold, no top-k
+    whole = KeypointExtractor(FeatureSettings(**every, max_elevation_deg=90.0)).extract_array(img)
+    band = KeypointExtractor(FeatureSettings(**every, max_elevation_deg=30.0)).extract_array(img)
+    el = np.degrees(bearing_angles(band.bearings)[1])
+    assert np.abs(el).max() <= 30.0 and np.degrees(np.abs(bearing_angles(whole.bearings)[1])).max() > 45.0
+    inner = np.abs(el) < 20.0
+    assert inner.sum() > 50
+    dist, idx = cKDTree(whole.uv).query(band.uv[inner])
+    assert np.median(dist) < 0.5 and (dist < 1.0).mean() > 0.7, np.percentile(dist, [50, 80])
+    cos = np.sum(band.descriptors[inner] * whole.descriptors[idx], 1)
+    assert np.median(cos) > 0.85, np.median(cos)
+    np.testing.assert_allclose(np.linalg.norm(band.bearings, axis=1), 1.0, atol=1e-5)
+    # the best keypoints are chosen within the band, not among the rows beyond it then dropped
+    best = KeypointExtractor(FeatureSettings(width=WIDTH, max_keypoints=300, max_elevation_deg=30.0)).extract_array(img)
+    assert len(best) == 300 and np.degrees(np.abs(bearing_angles(best.bearings)[1])).max() <= 30.0
+    with pytest.raises(ValueError, match="max_elevation_deg"):
+        FeatureSettings(max_elevation_deg=0.0)
