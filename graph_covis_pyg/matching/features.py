@@ -92,8 +92,7 @@ class FeatureSettings:
             cube faces are ``width / 4`` pixels per 90°, the same angular resolution)
             (default: 1024).
         max_keypoints: at most this many keypoints per panorama, the best-scoring ones
-            (default: 1024; within the default band 2048 found no more right hypotheses,
-            docs/experiments.md, and doubled LightGlue's time).
+            (default: 2048).
         cube_fov_deg: field of view of a rendered cube face (degrees, > 90: the margin beyond
             the face's own 90° gives border features their context) (default: 100).
         detection_threshold: ALIKED only: keypoints need at least this detection score; 0 keeps
@@ -101,23 +100,24 @@ class FeatureSettings:
             plain walls leave few keypoints above ALIKED's own 0.2). DISK always keeps the
             ``max_keypoints`` best.
         max_elevation_deg: keypoints are detected only within this angle of the horizon
-            (degrees; 90: the whole panorama): the ``max_keypoints`` best there. On the
-            equirectangular image the extractor sees only the rows within
-            ``max_elevation_deg + BAND_CONTEXT_DEG`` of the horizon, so a narrower band also
-            costs less. Default 40: near the floor and the ceiling two matches in three are false
-            on photo-like synthetic homes (repeated planks, tiles, plain ceilings); dropping them
-            there (with 1024 keypoints) left fewer pairs with a confidently wrong quarter turn and
-            took a third off the extraction and two thirds off LightGlue's time, at the cost of
-            some right pairs and a third of the floor-point lengths (docs/experiments.md).
+            (degrees; default 90: the whole panorama), the ``max_keypoints`` best there. On the
+            equirectangular image the extractor then sees only the rows within
+            ``max_elevation_deg + BAND_CONTEXT_DEG`` of the horizon, so a narrower band costs
+            less. A speed knob, not a better default: 40° with 1024 keypoints takes
+            ``predict --method geometric`` from 3.4–3.7× to 2.3–2.5× ``--method graphcovis`` and
+            left fewer confidently wrong quarter turns on photo-like synthetic val homes, but on
+            the real sample room 7 of 66 pairs against 1 (probably because matches near the
+            horizon barely constrain a direction under a known yaw, those near the floor and the
+            ceiling do), docs/experiments.md.
     """
 
     extractor: str = "aliked"
     projection: str = "equirect"
     width: int = 1024
-    max_keypoints: int = 1024
+    max_keypoints: int = 2048
     cube_fov_deg: float = 100.0
     detection_threshold: float = 0.0
-    max_elevation_deg: float = 40.0
+    max_elevation_deg: float = 90.0
 
     def __post_init__(self) -> None:
         if self.extractor not in EXTRACTORS:
@@ -137,7 +137,10 @@ class FeatureSettings:
 
     def key(self) -> str:
         """A short stable digest of the settings (and of the cache format)."""
-        blob = json.dumps({**dataclasses.asdict(self), "format": CACHE_FORMAT}, sort_keys=True)
+        fields = dataclasses.asdict(self)
+        if fields["max_elevation_deg"] == 90.0:  # the whole panorama: the key entries had before the band
+            del fields["max_elevation_deg"]
+        blob = json.dumps({**fields, "format": CACHE_FORMAT}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -277,7 +280,7 @@ class KeypointExtractor:
         if self.settings.projection == "equirect":
             top, bottom = _band_rows(h, band + BAND_CONTEXT_DEG, 32)  # 32: the extractor's coarsest stride
             first, last = _band_rows(h, band, 1)
-            kp, sc, desc = self._detect(img[top:bottom], (first - top, last - top))
+            kp, sc, desc = self._detect(img[top:bottom], (first - top, last - top) if band < 90.0 else None)
             uv = kp + 0.5  # the extractor's pixel centres are integers; frames' are k + 0.5
             uv[:, 0] = np.mod(uv[:, 0], w)
             uv[:, 1] += top

@@ -56,7 +56,7 @@ class Matcher:
 
     Args:
         settings: :class:`~graph_covis_pyg.matching.features.FeatureSettings` (default: ALIKED
-            on the equirectangular image, 1024 px wide, the 1024 best keypoints within 40° of the horizon).
+            on the equirectangular image, 1024 px wide, at most 2048 keypoints).
         cache: a :class:`~graph_covis_pyg.matching.features.FeatureCache`, ``"default"`` for one
             in :func:`~graph_covis_pyg.matching.features.default_cache_dir`, or ``None`` for none
             (default: ``"default"``).

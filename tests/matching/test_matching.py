@@ -136,6 +136,7 @@ def test_settings_are_validated() -> None:
     with pytest.raises(ValueError, match="projection"):
         FeatureSettings(projection="fisheye")
     assert FeatureSettings().key() != FeatureSettings(width=2048).key()
+    assert FeatureSettings().key() != FeatureSettings(max_elevation_deg=40.0).key()
 
 
 @pytest.mark.parametrize("extractor", ["aliked", "disk"])
