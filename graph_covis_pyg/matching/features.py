@@ -33,7 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from ..geometry.frames import bearing_angles, bearings_from_angles, bearings_from_pixels, pixels_from_bearings
+from ..geometry.frames import (bearing_angles, bearings_from_angles, bearings_from_pixels, elevation_to_row,
+                               pixels_from_bearings)
 from ..io import atomic_write_bytes, file_sha256, user_cache_dir
 
 __all__ = ["EXTRA_HINT", "EXTRACTORS", "PROJECTIONS", "BAND_CONTEXT_DEG", "FeatureSettings", "PanoFeatures", "FeatureCache",
@@ -353,7 +354,7 @@ def _band_rows(height: int, max_elevation_deg: float, multiple: int) -> tuple[in
     elevation within ``max_elevation_deg`` of the horizon; the first a multiple of ``multiple``."""
     if max_elevation_deg >= 90.0:
         return 0, height
-    top = int(np.floor((90.0 - max_elevation_deg) / 180.0 * height / multiple)) * multiple
+    top = int(np.floor(elevation_to_row(np.radians(max_elevation_deg), height) / multiple)) * multiple
     return top, height - top
 
 
